@@ -1,0 +1,14 @@
+"""mcadas: a pure-Python probabilistic model checker and a toolkit for correct-by-construction
+driver assistance systems built on an ACT-R model of the human driver."""
+
+__version__ = "0.1.0"
+
+from .errors import (FormatError, McadasError, ModelError, NotConvergedError, NumericalError,
+                     PropertyError, PropertySyntaxError, UnknownNameError, UnsupportedError,
+                     UserError)
+from .models import Dtmc, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
+
+__all__ = ["Dtmc", "FormatError", "Mdp", "McadasError", "ModelBuilder", "ModelError",
+           "NotConvergedError", "NumericalError", "PropertyError", "PropertySyntaxError",
+           "RewardModel", "Scheduler", "StepScheduler", "UnknownNameError", "UnsupportedError",
+           "UserError", "Valuations", "__version__"]

@@ -1,0 +1,11 @@
+"""Explicit models (data only): DTMCs, MDPs, labels, rewards, valuations, schedulers.
+
+File formats live in :mod:`mcadas.models.io`.
+"""
+
+from .builder import ModelBuilder
+from .model import Dtmc, Mdp, Model, RewardModel, Valuations
+from .scheduler import Scheduler, StepScheduler
+
+__all__ = ["Dtmc", "Mdp", "Model", "ModelBuilder", "RewardModel", "Scheduler",
+           "StepScheduler", "Valuations"]
