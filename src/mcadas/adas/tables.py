@@ -89,3 +89,141 @@ class Tables:
     acc: AccTable
     dm: DmTable
     source: str = "mcadas"
+
+
+# --------------------------------------------------------------------------- CSV loading
+CONTROL_COLUMNS = ["o_lane", "d", "vi1", "vi2", "Acc?", "delta_x1", "vf1", "delta_x2",
+                   "delta_t"]
+ACC_COLUMNS = ["d", "v", "delta_crash", "a"]
+DM_COLUMNS = ["lane", "type", "d", "v", "delta_crash", "P_lC", "P_nlC"]
+
+
+def _read_csv(path, columns):
+    """Read a numeric CSV with a known header into a 2-D float array, with clear errors."""
+    from pathlib import Path
+
+    from ..errors import FormatError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError("file not found", path=str(path))
+    with open(path, "r", encoding="utf-8") as fh:
+        header = fh.readline().strip()
+        got = [c.strip() for c in header.split(",")]
+        if got != columns:
+            raise FormatError(f"header is {header!r}, expected {','.join(columns)!r}",
+                              path=str(path), line=1)
+        text = fh.read()
+    try:
+        arr = np.loadtxt(text.splitlines(), delimiter=",", ndmin=2)
+    except ValueError as e:
+        # find the first bad line for the message
+        for i, line in enumerate(text.splitlines(), start=2):
+            parts = line.split(",")
+            if len(parts) != len(columns):
+                raise FormatError(f"{len(parts)} fields, expected {len(columns)}",
+                                  path=str(path), line=i) from None
+            try:
+                [float(p) for p in parts]
+            except ValueError:
+                raise FormatError(f"non-numeric field in {line!r}", path=str(path),
+                                  line=i) from None
+        raise FormatError(str(e), path=str(path)) from None
+    if arr.shape[1] != len(columns):
+        raise FormatError(f"{arr.shape[1]} columns, expected {len(columns)}", path=str(path))
+    return arr
+
+
+def _expect_keys(arr, cols, expected, path, what):
+    from ..errors import FormatError
+
+    got = arr[:, cols].astype(np.int64)
+    if got.shape != expected.shape:
+        raise FormatError(f"{what}: {got.shape[0]} rows, expected {expected.shape[0]}",
+                          path=str(path))
+    bad = np.flatnonzero((got != expected).any(axis=1))
+    if bad.size:
+        r = int(bad[0])
+        raise FormatError(f"{what}: row keys {got[r].tolist()}, expected {expected[r].tolist()} "
+                          f"(rows must be complete and in the published order)",
+                          path=str(path), line=r + 2)
+
+
+def load_control_table(path) -> ControlTable:
+    """Read ``control_table.csv`` (34,400 rows: one gain set; 103,200: three)."""
+    from ..errors import FormatError
+
+    arr = _read_csv(path, CONTROL_COLUMNS)
+    n_key = 2 * D_LC_MAX * N_V * N_V
+    if arr.shape[0] % n_key or arr.shape[0] // n_key not in (1, 3):
+        raise FormatError(f"{arr.shape[0]} rows, expected {n_key} (human table) or "
+                          f"{3 * n_key} (table with 3 steering gain sets)", path=str(path))
+    g = arr.shape[0] // n_key
+    # file order: o_lane, vi2, vi1, d, then gain set (fastest)
+    lane, vi2, vi1, d, k = np.meshgrid(np.arange(1, 3), np.arange(V_MIN, V_MAX + 1),
+                                       np.arange(V_MIN, V_MAX + 1), np.arange(1, D_LC_MAX + 1),
+                                       np.arange(g), indexing="ij")
+    expected = np.stack([lane.ravel(), d.ravel(), vi1.ravel(), vi2.ravel()], axis=1)
+    _expect_keys(arr, [0, 1, 2, 3], expected, path, "control table")
+    p = arr[:, 4]
+    if ((p < 0) | (p > 1)).any():
+        r = int(np.flatnonzero((p < 0) | (p > 1))[0])
+        raise FormatError(f"collision probability {p[r]} outside [0, 1]", path=str(path),
+                          line=r + 2)
+    if (arr[:, 8] <= 0).any():
+        r = int(np.flatnonzero(arr[:, 8] <= 0)[0])
+        raise FormatError(f"manoeuvre duration {arr[r, 8]} must be positive", path=str(path),
+                          line=r + 2)
+    shape = (2, N_V, N_V, D_LC_MAX, g)
+
+    def col(j, dtype):
+        # -> (lane, gain, d, vi1, vi2)
+        return np.ascontiguousarray(arr[:, j].reshape(shape).transpose(0, 4, 3, 2, 1)
+                                    .astype(dtype))
+
+    gains = HUMAN_GAINS if g == 1 else ADAS_GAINS
+    return ControlTable(col(4, float), col(5, np.int64), col(6, np.int64), col(8, np.int64),
+                        gains=gains, dx2=col(7, np.int64))
+
+
+def load_acc_table(path) -> AccTable:
+    arr = _read_csv(path, ACC_COLUMNS)
+    d, v = np.meshgrid(np.arange(1, D_MAX + 1), np.arange(V_MIN, V_MAX + 1), indexing="ij")
+    _expect_keys(arr, [0, 1], np.stack([d.ravel(), v.ravel()], 1), path, "acc table")
+    return AccTable(arr[:, 3].astype(np.int64).reshape(D_MAX, N_V))
+
+
+def load_dm_table(path) -> DmTable:
+    from ..errors import FormatError
+
+    arr = _read_csv(path, DM_COLUMNS)
+    n1 = 3 * D_MAX * N_V
+    if arr.shape[0] != n1 + 3 * D_MAX:
+        raise FormatError(f"{arr.shape[0]} rows, expected {n1 + 3 * D_MAX}", path=str(path))
+    t, d, v = np.meshgrid(np.arange(1, 4), np.arange(1, D_MAX + 1),
+                          np.arange(V_MIN, V_MAX + 1), indexing="ij")
+    exp1 = np.stack([np.ones(n1), t.ravel(), d.ravel(), v.ravel()], 1)
+    t2, d2 = np.meshgrid(np.arange(1, 4), np.arange(1, D_MAX + 1), indexing="ij")
+    exp2 = np.stack([np.full(3 * D_MAX, 2), t2.ravel(), d2.ravel(), np.full(3 * D_MAX, -1)], 1)
+    _expect_keys(arr, [0, 1, 2, 3], np.concatenate([exp1, exp2]).astype(np.int64), path,
+                 "dm table")
+    p = arr[:, 5]
+    if ((p < 0) | (p > 1)).any() or (np.abs(p + arr[:, 6] - 1) > 1e-9).any():
+        r = int(np.flatnonzero((p < 0) | (p > 1) | (np.abs(p + arr[:, 6] - 1) > 1e-9))[0])
+        raise FormatError("P_lC must lie in [0, 1] and P_lC + P_nlC must be 1",
+                          path=str(path), line=r + 2)
+    return DmTable(p[:n1].reshape(3, D_MAX, N_V).copy(), p[n1:].reshape(3, D_MAX).copy())
+
+
+def load_tables(directory) -> Tables:
+    """Load ``control_table.csv``, ``acc_table.csv`` and ``dm_table.csv`` from a directory."""
+    from pathlib import Path
+
+    from ..errors import FormatError
+
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise FormatError("table directory not found", path=str(directory))
+    return Tables(load_control_table(directory / "control_table.csv"),
+                  load_acc_table(directory / "acc_table.csv"),
+                  load_dm_table(directory / "dm_table.csv"), source=str(directory))
