@@ -1,0 +1,452 @@
+"""The human-vehicle Markov chain M_h (SPEC.md section 5), built natively and vectorised.
+
+The reachable state space is explored breadth-first, one *frontier* (the states discovered
+in the previous layer) at a time.  The successors of the whole frontier are computed with
+numpy masks, one mask per case of the specification (D1-D4 for the decision-making step,
+C1-C4 for the control step); every state is encoded as one int64 key, keys are deduplicated
+with :func:`numpy.unique` and mapped to state ids with :func:`numpy.searchsorted` on a sorted
+array of the keys seen so far.  There is no Python loop over states or transitions; the only
+loop is over BFS layers (a few dozen: the model is layered by time).
+
+The same explorer builds the ADAS MDP of :mod:`mcadas.adas.assist`; the rules that differ
+are switched by :class:`_Rules`.
+
+>>> import numpy as np
+>>> from mcadas.adas.driver import build_human_dtmc
+>>> from mcadas.adas.scenario import Scenario
+>>> from mcadas.adas.tables import AccTable, ControlTable, DmTable, Tables
+>>> shape = (2, 1, 43, 20, 20)
+>>> tables = Tables(ControlTable(np.full(shape, 0.1), np.full(shape, 150),
+...                              np.full(shape, 30), np.full(shape, 6)),
+...                 AccTable(np.ones((80, 20), np.int64)),
+...                 DmTable(np.full((3, 80, 20), 0.5), np.full((3, 80), 0.5)))
+>>> m = build_human_dtmc(Scenario("average", 25, 15, 50), tables)
+>>> m.valuations.names
+('t', 'crashed', 'actrState', 'lC', 'x', 'v', 'a', 'lane')
+>>> bool(m.labels["crash"].any()), int(m.labels["init"].sum())
+(True, 1)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ModelError
+from ..models.model import Dtmc, Mdp, Valuations
+from .scenario import Scenario
+from .tables import D_LC_MAX, D_MAX, V_MAX, V_MIN, ControlTable, Tables
+
+__all__ = ["build_human_dtmc", "HUMAN_VARIABLES", "ADAS_VARIABLES", "CRASH_MARGIN",
+           "A_MIN", "A_MAX"]
+
+#: state variables of the human DTMC, in the order of the reference ``.sta`` files
+HUMAN_VARIABLES = ("t", "crashed", "actrState", "lC", "x", "v", "a", "lane")
+#: state variables of the ADAS MDP (``k_chosen`` before ``lane``, as in the reference)
+ADAS_VARIABLES = ("t", "crashed", "actrState", "lC", "x", "v", "a", "k_chosen", "lane")
+#: predicted gap (m) below which lane keeping behind the lead car crashes
+CRASH_MARGIN = 6
+#: range of the stored acceleration ``a`` in the MDP (SPEC.md section 6)
+A_MIN, A_MAX = -3, 3
+
+# internal column layout of a state matrix (n x 9 int64)
+T, CR, MU, LC, X, V, A, K, LANE = range(9)
+_NCOL = 9
+_BOOL_COLS = {"crashed": CR, "lC": LC}
+_COL_OF = {"t": T, "crashed": CR, "actrState": MU, "lC": LC, "x": X, "v": V, "a": A,
+           "k_chosen": K, "lane": LANE}
+
+# action codes -> labels (the accel labels are appended per build)
+DRIVE, DEADLOCK, SUG_CL, SUG_DEC, SUG_CON, STEER0 = 0, 1, 2, 3, 4, 5
+_BASE_ACTIONS = ("drive", "deadlock", "suggest_change_lane", "suggest_decelerate",
+                 "suggest_continue", "steer_C1", "steer_C2", "steer_C3")
+_ACCEL0 = len(_BASE_ACTIONS)
+
+
+@dataclass(frozen=True, eq=False)
+class _Rules:
+    """Everything the successor function needs (one scenario, one system)."""
+
+    driver: int
+    v0: int
+    v1: int
+    x1: int
+    length: int
+    horizon: int
+    control: ControlTable
+    acc: object
+    dm: object
+    dm_at_end: bool = True          # human: D4 still fires at x = length
+    suggest: bool = False
+    gamma: float = 0.1
+    a_dec: int = -1
+    accel_deltas: tuple | None = None
+    n_steer: int = 1                # 1 = human C1 rows only; 3 = steering actions
+    lc_decimals: int | None = 2
+
+    # ------------------------------------------------------------ key encoding
+    @property
+    def radices(self) -> np.ndarray:
+        return np.array([self.horizon + 1, 2, 2, 2, self.length + 1, V_MAX - V_MIN + 1,
+                         A_MAX - A_MIN + 1, 3, 2], dtype=np.int64)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        return np.array([0, 0, 1, 0, 0, V_MIN, A_MIN, 1, 1], dtype=np.int64)
+
+    def encode(self, rows: np.ndarray) -> np.ndarray:
+        r = rows - self.offsets
+        key = r[:, 0].copy()
+        rad = self.radices
+        for j in range(1, _NCOL):
+            key *= rad[j]
+            key += r[:, j]
+        return key
+
+
+class _Branches:
+    """Collects the branches (source, choice rank, action, probability, successor row)."""
+
+    def __init__(self):
+        self.parts = []
+
+    def add(self, idx, rank, action, prob, rows):
+        prob = np.broadcast_to(np.asarray(prob, dtype=np.float64), idx.shape)
+        keep = prob > 0.0               # zero-probability branches are dropped
+        if not keep.all():
+            idx, prob, rows = idx[keep], prob[keep], rows[keep]
+            if isinstance(action, np.ndarray):
+                action = action[keep]
+            if isinstance(rank, np.ndarray):
+                rank = rank[keep]
+        if idx.size:
+            self.parts.append((idx, np.broadcast_to(rank, idx.shape),
+                               np.broadcast_to(action, idx.shape), prob, rows))
+
+    def arrays(self):
+        if not self.parts:
+            e = np.zeros(0, np.int64)
+            return e, e, e, np.zeros(0), np.zeros((0, _NCOL), np.int64)
+        return tuple(np.concatenate([p[j] for p in self.parts]) for j in range(5))
+
+
+def _clamp_speed(v):
+    return np.clip(v, V_MIN, V_MAX)
+
+
+def _successors(S: np.ndarray, R: _Rules) -> tuple:
+    """All branches out of the states ``S`` (one row per state), vectorised by case."""
+    out = _Branches()
+    t, x, v, a, lane = S[:, T], S[:, X], S[:, V], S[:, A], S[:, LANE]
+    L, H = R.length, R.horizon
+    alive = S[:, CR] == 0
+    x1 = R.x1 + R.v1 * t
+    dist = np.abs(x1 - x)
+    pos = np.where(x < L, x > x1, True)
+
+    def take(mask):
+        idx = np.flatnonzero(mask)
+        return idx, S[idx].copy()
+
+    # ---------------------------------------------------------------- D1-D4 (mu = 2)
+    dm = alive & (S[:, MU] == 2)
+    if not R.dm_at_end:
+        dm &= x < L
+    m12 = dm & (((lane == 2) & ~pos) | ((lane == 1) & pos))            # D1, D2
+    idx, rows = take(m12)
+    rows[:, MU] = 1
+    out.add(idx, 0, DRIVE, 1.0, rows)
+
+    m3 = dm & (lane == 1) & ~pos & (dist >= 1)                          # D3
+    m4 = dm & (lane == 2) & pos & (dist >= 1)                           # D4
+    P = np.zeros(len(S))
+    P[m3] = R.dm.p_lane1(R.driver, dist[m3], v[m3])
+    P[m4] = R.dm.p_lane2(R.driver, dist[m4])
+    idx, no = take(m3 | m4)                                             # D5: dist = 0
+    P = P[idx]
+    no[:, MU] = 1
+    yes = no.copy()
+    yes[:, LC] = 1
+    if not R.suggest:
+        out.add(idx, 0, DRIVE, P, yes)
+        out.add(idx, 0, DRIVE, 1.0 - P, no)
+    else:
+        g = R.gamma
+        out.add(idx, 0, SUG_CL, g + (1.0 - g) * P, yes)
+        out.add(idx, 0, SUG_CL, (1.0 - g) * (1.0 - P), no)
+        dec = no.copy()
+        dec[:, A] = R.a_dec
+        out.add(idx, 1, SUG_DEC, g, dec)        # merged with `no` when a = a_dec already
+        out.add(idx, 1, SUG_DEC, (1.0 - g) * P, yes)
+        out.add(idx, 1, SUG_DEC, (1.0 - g) * (1.0 - P), no)
+        out.add(idx, 2, SUG_CON, (1.0 - g) * P, yes)
+        out.add(idx, 2, SUG_CON, g + (1.0 - g) * (1.0 - P), no)
+
+    # ---------------------------------------------------------------- C1-C3 (mu = 1, lane keeping)
+    ctl = alive & (S[:, MU] == 1)
+    keep = ctl & (S[:, LC] == 0) & (t < H)
+    fits = x <= L - v
+    gap = (x1 + R.v1) - (x + v)
+    safe = gap >= CRASH_MARGIN
+
+    def step(mask, *, advance=True):
+        """t+1, mu=2, and x+v (advance) or x=length."""
+        idx, rows = take(mask)
+        rows[:, T] += 1
+        rows[:, MU] = 2
+        if advance:
+            rows[:, X] += rows[:, V]
+        else:
+            rows[:, X] = L
+        return idx, rows
+
+    c1 = keep & (lane == 1) & ~pos
+    # C1, first sub-case: following; the human picks a_h from the acc table
+    idx, rows = step(c1 & fits & safe & (dist >= 1))
+    a_h = R.acc.lookup(dist[idx], v[idx])
+    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+    if R.accel_deltas is None:
+        rows[:, A] = a_h
+        out.add(idx, 0, DRIVE, 1.0, rows)
+    else:
+        for j, da in enumerate(R.accel_deltas):
+            na = a_h + da
+            ok = (na >= A_MIN) & (na <= A_MAX)          # out-of-range options are removed
+            r = rows[ok].copy()
+            r[:, A] = na[ok]
+            out.add(idx[ok], j, _ACCEL0 + j, 1.0, r)
+    idx, rows = step(c1 & fits & ~safe)                                 # crash while following
+    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+    rows[:, CR] = 1
+    out.add(idx, 0, DRIVE, 1.0, rows)
+    idx, rows = step(c1 & ~fits & safe, advance=False)
+    out.add(idx, 0, DRIVE, 1.0, rows)
+    idx, rows = step(c1 & ~fits & ~safe, advance=False)
+    rows[:, CR] = 1
+    out.add(idx, 0, DRIVE, 1.0, rows)
+
+    c2 = keep & (lane == 1) & pos
+    idx, rows = step(c2 & fits)
+    va = rows[:, V] + rows[:, A]
+    inside = (va > V_MIN) & (va < V_MAX)
+    rows[:, V] = _clamp_speed(va)
+    rows[inside, A] = 0
+    out.add(idx, 0, DRIVE, 1.0, rows)
+    idx, rows = step(c2 & ~fits, advance=False)
+    out.add(idx, 0, DRIVE, 1.0, rows)
+
+    c3 = keep & (lane == 2)
+    idx, rows = step(c3 & fits)
+    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+    rows[:, A] = 0
+    out.add(idx, 0, DRIVE, 1.0, rows)
+    idx, rows = step(c3 & ~fits, advance=False)
+    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+    out.add(idx, 0, DRIVE, 1.0, rows)
+
+    # ---------------------------------------------------------------- C4 (mu = 1, lane change)
+    idx, base = take(ctl & (S[:, LC] == 1) & (dist >= 1))               # no horizon guard
+    if idx.size:
+        ct = R.control
+        li = base[:, LANE] - 1
+        di = np.minimum(dist[idx], D_LC_MAX) - 1
+        vi = base[:, V] - V_MIN
+        wi = R.v1 - V_MIN
+        for g in range(R.n_steer):
+            p = ct.crash[li, g, di, vi, wi]
+            dx = ct.dx[li, g, di, vi, wi]
+            vf = ct.vf[li, g, di, vi, wi]
+            dT = ct.dt[li, g, di, vi, wi]
+            if R.lc_decimals is None:
+                p_crash, p_ok = p, 1.0 - p
+            else:   # the generator prints both branch probabilities with 2 decimals
+                p_crash, p_ok = np.round(p, R.lc_decimals), np.round(1.0 - p, R.lc_decimals)
+            act = DRIVE if R.n_steer == 1 else STEER0 + g
+            crash = base.copy()
+            crash[:, MU] = 2
+            crash[:, LC] = 0
+            crash[:, CR] = 1
+            crash[:, K] = g + 1
+            out.add(idx, g, act, p_crash, crash)
+            ok = crash.copy()
+            ok[:, CR] = 0
+            bx, bt = base[:, X], base[:, T]
+            ok[:, X] = np.where(bx <= L - dx, bx + dx, L)
+            ok[:, T] = np.where(bt <= H - dT, bt + dT, H)
+            ok[:, V] = vf
+            ok[:, A] = 0
+            ok[:, LANE] = 3 - base[:, LANE]
+            out.add(idx, g, act, p_ok, ok)
+    return out.arrays()
+
+
+def _check_domain(rows: np.ndarray, R: _Rules):
+    lo = np.array([0, 0, 1, 0, 0, V_MIN, A_MIN, 1, 1])
+    hi = np.array([R.horizon, 1, 2, 1, R.length, V_MAX, A_MAX, 3, 2])
+    bad = (rows < lo) | (rows > hi)
+    if bad.any():
+        i, j = (int(k[0]) for k in np.nonzero(bad))
+        name = ADAS_VARIABLES[j]
+        raise ModelError(f"a successor state has {name} = {int(rows[i, j])}, outside "
+                         f"{int(lo[j])}..{int(hi[j])} (inconsistent lookup tables?)")
+
+
+@dataclass(frozen=True, eq=False)
+class _Explored:
+    states: np.ndarray      # n x 9, in id order (state 0 = initial)
+    src: np.ndarray         # per transition entry
+    dst: np.ndarray
+    prob: np.ndarray
+    row: np.ndarray         # per transition entry: global choice row
+    row_state: np.ndarray   # per choice row
+    row_action: np.ndarray  # per choice row (action code)
+    dead: np.ndarray        # states that got a self-loop
+    layers: int
+
+
+def _explore(R: _Rules) -> _Explored:
+    """Breadth-first reachability by frontier arrays (see the module docstring)."""
+    init = np.array([[0, 0, 1, 0, 0, R.v0, 0, 1, 1]], dtype=np.int64)
+    _check_domain(init, R)
+    known_keys = R.encode(init)         # sorted
+    known_ids = np.zeros(1, np.int64)
+    frontier, base, n = init, 0, 1
+    nr = 1 + max(3, R.n_steer, len(R.accel_deltas or ()))     # choice ranks per state
+    states, src_l, dst_l, prob_l, row_l, rs_l, ra_l, dead_l = [init], [], [], [], [], [], [], []
+    n_rows, layers = 0, 0
+    while len(frontier):
+        layers += 1
+        nf = len(frontier)
+        idx, rank, act, prob, rows = _successors(frontier, R)
+        _check_domain(rows, R)
+        # deadlocks: a self-loop with probability 1 (PRISM/Storm "fix deadlocks")
+        dead = np.flatnonzero(np.bincount(idx, minlength=nf) == 0)
+        if dead.size:
+            idx = np.concatenate([idx, dead])
+            rank = np.concatenate([rank, np.zeros(dead.size, np.int64)])
+            act = np.concatenate([act, np.full(dead.size, DEADLOCK)])
+            prob = np.concatenate([prob, np.ones(dead.size)])
+            rows = np.concatenate([rows, frontier[dead]])
+            dead_l.append(base + dead)
+        keys = R.encode(rows)
+        uk, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        inv = inv.ravel()
+        pos = np.searchsorted(known_keys, uk)
+        hit = np.minimum(pos, len(known_keys) - 1)
+        found = known_keys[hit] == uk
+        new = np.flatnonzero(~found)
+        order = np.argsort(first[new], kind="stable")       # BFS order = first appearance
+        new_ids = np.empty(new.size, np.int64)
+        new_ids[order] = n + np.arange(new.size)
+        uid = np.empty(uk.size, np.int64)
+        uid[found] = known_ids[hit[found]]
+        uid[new] = new_ids
+        known_keys = np.insert(known_keys, pos[new], uk[new])
+        known_ids = np.insert(known_ids, pos[new], new_ids)
+        # choices of this layer: unique (source, rank), already grouped by source state
+        ck = idx * nr + rank
+        uck, cinv = np.unique(ck, return_inverse=True)
+        cinv = cinv.ravel()
+        row_act = np.empty(uck.size, np.int64)
+        row_act[cinv] = act
+        src_l.append(base + idx)
+        dst_l.append(uid[inv])
+        prob_l.append(prob)
+        row_l.append(n_rows + cinv)
+        rs_l.append(base + uck // nr)
+        ra_l.append(row_act)
+        n_rows += uck.size
+        frontier = rows[first[new[np.argsort(new_ids)]]] if new.size else rows[:0]
+        states.append(frontier)
+        base, n = n, n + new.size
+    cat = np.concatenate
+    return _Explored(cat(states), cat(src_l), cat(dst_l), cat(prob_l), cat(row_l), cat(rs_l),
+                     cat(ra_l), cat(dead_l) if dead_l else np.zeros(0, np.int64), layers)
+
+
+def _valuations(states: np.ndarray, names) -> Valuations:
+    cols = {}
+    for name in names:
+        c = states[:, _COL_OF[name]]
+        cols[name] = c.astype(bool) if name in _BOOL_COLS else c
+    return Valuations(tuple(names), cols)
+
+
+def _labels(E: _Explored, length: int) -> dict:
+    n = len(E.states)
+    crashed = E.states[:, CR] == 1
+    dead = np.zeros(n, bool)
+    dead[E.dead] = True
+    init = np.zeros(n, bool)
+    init[0] = True
+    return {"init": init, "crash": crashed, "crashed": crashed.copy(),
+            "end": E.states[:, X] == length, "deadlock": dead}
+
+
+def _human_control(tables: Tables) -> ControlTable:
+    return tables.control.human()
+
+
+def _check_tables(tables) -> None:
+    if not isinstance(tables, Tables):
+        raise TypeError(f"tables must be a mcadas.adas.tables.Tables (see load_tables), "
+                        f"got {type(tables).__name__}")
+
+
+def _check_decimals(lc_decimals):
+    if lc_decimals is not None and (isinstance(lc_decimals, bool)
+                                    or not isinstance(lc_decimals, (int, np.integer))
+                                    or lc_decimals < 0):
+        raise ValueError(f"lc_decimals must be None or a non-negative int, got {lc_decimals!r}")
+
+
+def build_human_dtmc(scenario: Scenario, tables: Tables, *, end_absorbing: bool = False,
+                     lc_decimals: int | None = 2) -> Dtmc:
+    """Build the reachable human-vehicle DTMC M_h of SPEC.md section 5.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Driver type, speeds and lead-car position; ``scenario.horizon`` (default 30) is
+        ``max_time`` and ``scenario.length`` (default 500) the road length.
+    tables : Tables
+        The three lookup tables (:func:`mcadas.adas.tables.load_tables`).  With a
+        3-gain-set control table only the C1 rows (the human's own steering law) are used.
+    end_absorbing : bool, optional
+        ``False`` (default, the repository code): ``x = length`` is not absorbing, the car keeps
+        driving (and may change back to the right lane) until the horizon.  ``True`` disables the
+        decision-making step at ``x = length`` as in the ADAS MDP (SPEC.md section 12, B12); on the
+        headline scenario this gives 112 instead of 153 states and the same F-crash / F-end values.
+    lc_decimals : int or None, optional
+        The original generator prints the two lane-change branch probabilities with 2 decimals
+        (SPEC.md section 5.3, C4); ``2`` (default) reproduces that, ``None`` uses the table values
+        exactly.  It only matters for tables whose probabilities have more decimals (the old
+        250-run table).
+
+    Returns
+    -------
+    Dtmc
+        States numbered in BFS order (state 0 is the initial state); valuations
+        ``t, crashed, actrState, lC, x, v, a, lane``; labels ``init``, ``crash`` and
+        ``crashed`` (the same mask), ``end`` (``x = length``) and ``deadlock`` (states given a
+        self-loop).
+
+    Examples
+    --------
+    See the module docstring and ``docs/adas-models.md``.
+    """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
+                        f"got {type(scenario).__name__}")
+    _check_tables(tables)
+    _check_decimals(lc_decimals)
+    R = _Rules(driver=scenario.driver, v0=scenario.v0, v1=scenario.v1, x1=scenario.x1,
+               length=scenario.length, horizon=scenario.horizon_for("human"),
+               control=_human_control(tables), acc=tables.acc, dm=tables.dm,
+               dm_at_end=not end_absorbing, lc_decimals=lc_decimals)
+    E = _explore(R)
+    n = len(E.states)
+    return Dtmc.from_arrays(n, E.src, E.dst, E.prob, initial_states=[0],
+                            labels=_labels(E, R.length),
+                            valuations=_valuations(E.states, HUMAN_VARIABLES))
