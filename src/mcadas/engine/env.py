@@ -1,0 +1,93 @@
+"""Solver settings in one frozen object, and the result of a numeric computation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import UserError
+
+METHODS = ("auto", "acyclic", "topological", "linear", "interval", "value", "policy",
+           "elimination")
+ACCURACIES = ("exact", "bounded", "estimated")
+
+
+@dataclass(frozen=True)
+class SolverEnv:
+    """Settings of the numeric engines.
+
+    method
+        ``auto`` (default: acyclic backward pass when the undecided part has no cycles
+        other than self-loops, else a certified linear solve for DTMCs and interval
+        iteration for MDPs), ``acyclic``, ``topological`` (SCC by SCC), ``linear``
+        (sparse LU with an a-posteriori error certificate, DTMC only), ``interval``
+        (interval iteration: sound lower and upper bounds), ``value`` (plain value
+        iteration: results tagged *estimated*), ``policy`` (policy iteration),
+        ``elimination`` (subtraction-free state elimination, small DTMCs).
+    precision
+        Required gap between the lower and upper bound (default 1e-6).
+    relative
+        Whether ``precision`` is relative to the lower bound (PRISM/Storm default).
+    max_iterations
+        Iteration limit for iterative methods; hitting it raises NotConvergedError.
+    elimination_limit
+        Largest undecided DTMC part handled by the elimination fallback when the linear
+        solve's certificate fails.
+    """
+
+    method: str = "auto"
+    precision: float = 1e-6
+    relative: bool = True
+    max_iterations: int = 2_000_000
+    elimination_limit: int = 3000
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise UserError(f"unknown method {self.method!r}; choose one of "
+                            f"{', '.join(METHODS)}")
+        if not (0 < self.precision < 1):
+            raise UserError(f"precision must lie in (0, 1), got {self.precision}")
+        if self.precision < 1e-14:
+            raise UserError(f"precision {self.precision:g} is below what float64 arithmetic "
+                            f"can certify (1e-14)")
+        if self.max_iterations < 1:
+            raise UserError("max_iterations must be positive")
+
+    def with_(self, **changes) -> "SolverEnv":
+        return replace(self, **changes)
+
+
+DEFAULT_ENV = SolverEnv()
+
+
+def resolve_env(env: SolverEnv | None) -> SolverEnv:
+    return DEFAULT_ENV if env is None else env
+
+
+@dataclass(frozen=True, eq=False)
+class NumericResult:
+    """Per-state values with their guarantee.
+
+    ``lower <= values <= upper`` elementwise.  ``accuracy`` is ``exact`` (up to floating
+    point rounding of a direct method), ``bounded`` (the true value lies in
+    ``[lower, upper]``) or ``estimated`` (no guarantee, e.g. plain value iteration).
+    """
+
+    values: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    accuracy: str
+    method: str
+    iterations: int = 0
+    scheduler: object | None = None
+    notes: tuple = field(default_factory=tuple)
+
+    def __post_init__(self):
+        if self.accuracy not in ACCURACIES:
+            raise ValueError(f"bad accuracy tag {self.accuracy!r}")
+
+
+def weakest(*accs: str) -> str:
+    """The weakest of several accuracy tags (exact > bounded > estimated)."""
+    return max(accs, key=ACCURACIES.index)

@@ -1,0 +1,234 @@
+"""Graph precomputations on explicit models: qualitative reachability sets, SCCs, MECs.
+
+Everything is decided from the structure (which entries are stored), never from numbers.
+All functions take a model (anything with ``transitions`` CSR, ``group_starts``,
+``row_state`` and ``transposed``) and boolean state masks, and return boolean masks.
+The loops below run once per BFS layer or fixpoint round, never once per state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+__all__ = ["back_reach", "prob0", "prob1", "prob0a", "prob0e", "prob1a", "prob1e",
+           "row_any", "row_all", "group_any", "group_all", "group_first", "nnz_rows",
+           "maximal_end_components", "bscc_labels", "scc_labels"]
+
+
+def nnz_rows(P: sp.csr_matrix) -> np.ndarray:
+    """The row of every stored entry (length nnz)."""
+    return np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+
+
+def _cached(model, key, make):
+    d = model.__dict__
+    if key not in d:
+        object.__setattr__(model, key, make())
+    return d[key]
+
+
+def _nnz_row(model) -> np.ndarray:
+    return _cached(model, "_nnz_row", lambda: nnz_rows(model.transitions))
+
+
+def row_any(model, mask: np.ndarray) -> np.ndarray:
+    """Rows with at least one successor in ``mask``."""
+    P = model.transitions
+    hit = mask[P.indices]
+    return np.bincount(_nnz_row(model)[hit], minlength=P.shape[0]) > 0
+
+
+def row_all(model, mask: np.ndarray) -> np.ndarray:
+    """Rows whose successors all lie in ``mask`` (vacuously true for empty rows)."""
+    P = model.transitions
+    miss = ~mask[P.indices]
+    return np.bincount(_nnz_row(model)[miss], minlength=P.shape[0]) == 0
+
+
+def group_any(model, rows: np.ndarray) -> np.ndarray:
+    """States with at least one of their rows in ``rows`` (groups are never empty)."""
+    return np.logical_or.reduceat(rows, model.group_starts[:-1]) if rows.size else \
+        np.zeros(model.n_states, bool)
+
+
+def group_all(model, rows: np.ndarray) -> np.ndarray:
+    return np.logical_and.reduceat(rows, model.group_starts[:-1]) if rows.size else \
+        np.ones(model.n_states, bool)
+
+
+def group_first(model, rows: np.ndarray) -> np.ndarray:
+    """Index (global row) of the first row in ``rows`` per state, or -1 if none."""
+    R = model.n_choices
+    idx = np.where(rows, np.arange(R), R)
+    first = np.minimum.reduceat(idx, model.group_starts[:-1])
+    return np.where(first >= R, -1, first)
+
+
+def back_reach(model, sources: np.ndarray, allowed_rows: np.ndarray | None = None,
+               *, distances: bool = False):
+    """States with a path to ``sources`` using only ``allowed_rows`` (sources included).
+
+    With ``distances=True`` also returns the BFS distance (in steps) to the sources
+    (``-1`` for states that cannot reach them).
+    """
+    n = model.n_states
+    reached = sources.copy()
+    dist = np.where(sources, 0, -1) if distances else None
+    if not sources.any():
+        return (reached, dist) if distances else reached
+    PT = model.transposed  # state x row: the rows entering each state
+    rs = model.row_state
+    frontier = np.flatnonzero(sources)
+    level = 0
+    while frontier.size:
+        level += 1
+        sub = PT[frontier]
+        rows = sub.indices
+        if allowed_rows is not None:
+            rows = rows[allowed_rows[rows]]
+        states = np.unique(rs[rows])
+        states = states[~reached[states]]
+        reached[states] = True
+        if distances:
+            dist[states] = level
+        frontier = states
+    return (reached, dist) if distances else reached
+
+
+# ----------------------------------------------------------------------------- DTMC sets
+def prob0(model, phi: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """DTMC (or MDP under max): states where P(phi U psi) = 0 (Prob0A for MDPs)."""
+    undecided = phi & ~psi
+    return ~back_reach(model, psi, undecided[model.row_state])
+
+
+def prob1(model, phi: np.ndarray, psi: np.ndarray, no: np.ndarray | None = None) -> np.ndarray:
+    """DTMC: states where P(phi U psi) = 1."""
+    if no is None:
+        no = prob0(model, phi, psi)
+    undecided = phi & ~psi
+    return ~back_reach(model, no, undecided[model.row_state])
+
+
+prob0a = prob0
+
+
+def prob0e(model, phi: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """MDP: states where Pmin(phi U psi) = 0, i.e. the complement of Prob>0A.
+
+    Prob>0A is the least fixpoint Z = psi | {s in S? : every choice has a successor in Z},
+    computed by a counting BFS over the reversed graph.
+    """
+    n, R = model.n_states, model.n_choices
+    undecided = phi & ~psi
+    Z = psi.copy()
+    hit = np.zeros(R, bool)
+    cnt = np.zeros(n, np.int64)
+    need = np.diff(model.group_starts)
+    PT = model.transposed
+    rs = model.row_state
+    frontier = np.flatnonzero(psi)
+    while frontier.size:
+        rows = np.unique(PT[frontier].indices)
+        rows = rows[~hit[rows] & undecided[rs[rows]]]
+        hit[rows] = True
+        cnt += np.bincount(rs[rows], minlength=n)
+        new = (cnt == need) & ~Z
+        Z |= new
+        frontier = np.flatnonzero(new)
+    return ~Z
+
+
+def prob1a(model, phi: np.ndarray, psi: np.ndarray, no_e: np.ndarray | None = None):
+    """MDP: states where Pmin(phi U psi) = 1."""
+    if no_e is None:
+        no_e = prob0e(model, phi, psi)
+    undecided = phi & ~psi
+    return ~back_reach(model, no_e, undecided[model.row_state])
+
+
+def prob1e(model, phi: np.ndarray, psi: np.ndarray, no_a: np.ndarray | None = None):
+    """MDP: states where Pmax(phi U psi) = 1 (greatest fixpoint with a BFS inside)."""
+    undecided = phi & ~psi
+    if no_a is None:
+        no_a = prob0a(model, phi, psi)
+    U = ~no_a
+    while True:
+        safe = row_all(model, U) & undecided[model.row_state] & U[model.row_state]
+        R = back_reach(model, psi, safe)
+        if (R == U).all():
+            return U
+        U = R & U
+
+
+# ----------------------------------------------------------------------------- SCCs
+def scc_labels(model, states: np.ndarray | None = None, rows: np.ndarray | None = None):
+    """Strongly connected components of the state graph restricted to ``states`` and
+    ``rows``.  Returns (n_components, labels) with label -1 outside ``states``."""
+    n = model.n_states
+    P = model.transitions
+    nr = _nnz_row(model)
+    src = model.row_state[nr]
+    keep = np.ones(P.nnz, bool)
+    if rows is not None:
+        keep &= rows[nr]
+    if states is not None:
+        keep &= states[src] & states[P.indices]
+    G = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], P.indices[keep])), shape=(n, n))
+    ncomp, lab = connected_components(G, directed=True, connection="strong")
+    if states is not None:
+        lab = np.where(states, lab, -1)
+    return ncomp, lab
+
+
+def bscc_labels(model) -> np.ndarray:
+    """Bottom SCCs of a DTMC: label per state (0..k-1) or -1 for transient states."""
+    _, lab = scc_labels(model)
+    P = model.transitions
+    nr = _nnz_row(model)
+    src = model.row_state[nr]
+    leaves = lab[src] != lab[P.indices]
+    leaving_comp = np.unique(lab[src[leaves]])
+    is_bottom = np.ones(lab.max() + 1, bool)
+    is_bottom[leaving_comp] = False
+    bottom = is_bottom[lab]
+    comps = np.unique(lab[bottom])
+    remap = np.full(lab.max() + 1, -1)
+    remap[comps] = np.arange(comps.size)
+    return np.where(bottom, remap[lab], -1)
+
+
+def maximal_end_components(model, states: np.ndarray, rows: np.ndarray | None = None):
+    """MEC decomposition inside ``states`` using only ``rows`` (default: all rows).
+
+    Returns ``(label, internal)``: ``label[s]`` is the MEC index (0..k-1) or -1, and
+    ``internal`` marks the rows that belong to a MEC (all successors inside the same MEC).
+    """
+    P = model.transitions
+    rs = model.row_state
+    nr = _nnz_row(model)
+    cand = states.copy()
+    keep = states[rs].copy()
+    if rows is not None:
+        keep &= rows
+    while True:
+        keep &= row_all(model, cand) & cand[rs]
+        cand &= group_any(model, keep)
+        keep &= cand[rs]
+        _, lab = scc_labels(model, cand, keep)
+        # a row stays only if every successor has the label of its own state
+        diff = lab[P.indices] != lab[rs[nr]]
+        stay = np.bincount(nr[diff], minlength=P.shape[0]) == 0
+        new_keep = keep & stay
+        new_cand = cand & group_any(model, new_keep)
+        if (new_keep == keep).all() and (new_cand == cand).all():
+            break
+        keep, cand = new_keep, new_cand
+    lab = np.where(cand, lab, -1)
+    comps = np.unique(lab[cand])
+    remap = np.full(max(int(lab.max()) + 1, 1), -1)
+    remap[comps] = np.arange(comps.size)
+    label = np.where(cand, remap[np.maximum(lab, 0)], -1)
+    return label, keep & cand[rs]

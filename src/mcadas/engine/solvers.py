@@ -1,0 +1,409 @@
+"""Numeric methods on a :class:`~mcadas.engine.system.System`.
+
+Preconditions (ensured by the callers in :mod:`mcadas.engine.reach`): the fixpoint of the
+Bellman operator on the system is unique, i.e. the undecided part holds no end component
+that could trap a scheduler (collapsed for Pmax and zero-reward Rmin, impossible after
+Prob0E for Pmin, Prob0 for DTMCs and the infinity sets for rewards).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import NotConvergedError, NumericalError
+from .graph import maximal_end_components, nnz_rows
+from .system import Bellman, System
+
+UNIT_ROUNDOFF = np.finfo(float).eps / 2
+
+
+def _converged(l, u, eps, relative):
+    g = u - l
+    if relative:
+        return bool(((g <= eps * np.abs(l)) | (g <= 0) | ((l == 0) & (g <= eps))).all())
+    return bool((g <= eps).all())
+
+
+def _diff_small(x_new, x_old, eps, relative):
+    d = np.abs(x_new - x_old)
+    if relative:
+        return bool(((d <= eps * np.abs(x_new)) | (d == 0)).all())
+    return bool((d <= eps).all())
+
+
+# ----------------------------------------------------------------------------- plain VI
+def value_iteration(system: System, opt, x0: np.ndarray, env):
+    """Plain (Jacobi) value iteration from ``x0``.  Its stopping rule is *not* sound:
+    callers tag the result as estimated (or certify it)."""
+    bell = Bellman(system, opt)
+    x = x0.astype(float, copy=True)
+    for k in range(1, env.max_iterations + 1):
+        y = bell(x)
+        if _diff_small(y, x, env.precision, env.relative):
+            return y, k
+        x = y
+    raise NotConvergedError(
+        f"value iteration did not converge in {env.max_iterations} iterations "
+        f"(last difference {np.max(np.abs(y - x)):.3g})", iterations=env.max_iterations,
+        residual=float(np.max(np.abs(y - x))))
+
+
+# ----------------------------------------------------------------------------- II
+def interval_iteration(system: System, opt, lower: np.ndarray, upper: np.ndarray, env):
+    """Iterate a lower and an upper sequence with the same operator until their gap meets
+    the precision.  Returns ``(lower, upper, iterations)``."""
+    bell = Bellman(system, opt)
+    l = lower.astype(float, copy=True)
+    u = upper.astype(float, copy=True)
+    eps, rel = env.precision, env.relative
+    if system.m == 0:
+        return l, u, 0
+    for k in range(1, env.max_iterations + 1):
+        l = np.maximum(l, bell(l))
+        u = np.minimum(u, bell(u))
+        if (l > u + 4 * np.spacing(np.abs(u)) + 1e-15).any():
+            s = int(np.flatnonzero(l > u + 4 * np.spacing(np.abs(u)) + 1e-15)[0])
+            raise NumericalError(f"interval iteration: lower bound {l[s]!r} crossed upper "
+                                 f"bound {u[s]!r} at state {int(system.states[s])}")
+        if _converged(l, u, eps, rel):
+            return l, np.maximum(u, l), k
+    gap = float(np.max(u - l))
+    raise NotConvergedError(
+        f"interval iteration did not reach precision {eps:g} in {env.max_iterations} "
+        f"iterations (largest gap {gap:.3g}); raise max_iterations or try another method",
+        iterations=env.max_iterations, residual=gap)
+
+
+def certify(system: System, opt, x: np.ndarray, env, *, sound_lower: bool = False,
+            sound_upper: bool = False):
+    """Try to turn an approximate fixpoint into sound bounds (the verification step of
+    optimistic value iteration): find ``l <= x <= u`` with ``Phi(l) >= l`` and
+    ``Phi(u) <= u``.  By Park induction (unique fixpoint) the true value lies in
+    ``[l, u]``.  Returns ``(l, u)`` or ``None``.  ``sound_lower`` / ``sound_upper`` say
+    that ``x`` is already known to be a sound bound on that side."""
+    bell = Bellman(system, opt)
+    eps = env.precision
+    scale = np.maximum(np.abs(x), 0.0)
+    for frac in (0.25, 0.05, 0.01):
+        delta = (eps * scale if env.relative else np.full_like(x, eps)) * frac
+        delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(x), 1e-300)))
+        u = x if sound_upper else x + delta
+        l = x if sound_lower else np.maximum(x - delta, 0.0)
+        ok_u = sound_upper or bool((bell(u) <= u).all())
+        ok_l = sound_lower or bool((bell(l) >= l).all())
+        if ok_u and ok_l:
+            return l, u
+    return None
+
+
+def optimistic_value_iteration(system: System, opt, env, x0=None):
+    """Value iteration from a lower bound, with inductive upper-bound guesses verified by
+    :func:`certify` (Hartmanns & Kaminski, CAV 2020).  Needs no a-priori upper bound, so it
+    is the default for expected rewards.  Returns ``(lower, upper, iterations)``."""
+    bell = Bellman(system, opt)
+    x = np.zeros(system.m) if x0 is None else x0.astype(float, copy=True)
+    inner_eps = env.precision
+    total = 0
+    while True:
+        for k in range(1, env.max_iterations + 1):
+            y = np.maximum(x, bell(x))
+            total += 1
+            small = _diff_small(y, x, inner_eps, env.relative)
+            x = y
+            if small:
+                break
+            if total >= env.max_iterations:
+                raise NotConvergedError(
+                    f"optimistic value iteration: no certified bound within "
+                    f"{env.max_iterations} iterations", iterations=total,
+                    residual=float(np.max(np.abs(bell(x) - x))))
+        if np.isinf(x).any() or (x > 1e300).any():
+            raise NumericalError("values overflow: expected rewards are not finite")
+        bounds = certify(system, opt, x, env, sound_lower=True)
+        if bounds is not None:
+            return bounds[0], bounds[1], total
+        inner_eps /= 10
+        if inner_eps < 1e-16:
+            raise NotConvergedError("optimistic value iteration could not verify an upper "
+                                    "bound", iterations=total,
+                                    residual=float(np.max(np.abs(bell(x) - x))))
+
+
+# ----------------------------------------------------------------------------- linear
+def linear_solve(system: System, env):
+    """Solve ``(I - A) x = b`` with SuperLU and an a-posteriori error certificate.
+
+    Returns ``(x, err)`` where ``|x* - x| <= err`` componentwise, or ``(x, None)`` when the
+    certificate is not trustworthy (ill-conditioning)."""
+    if not system.deterministic:
+        raise ValueError("linear solve needs one row per state")
+    m = system.m
+    if m == 0:
+        return np.zeros(0), np.zeros(0)
+    M = (sp.identity(m, format="csc") - system.A.tocsc()).tocsc()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            lu = spla.splu(M)
+            x = lu.solve(system.b)
+            w = lu.solve(np.ones(m))
+    except (RuntimeError, Warning, MemoryError) as e:
+        raise NumericalError(f"linear solve failed: {e}") from None
+    if not (np.isfinite(x).all() and np.isfinite(w).all()) or (w < 0).any():
+        return x, None
+    Mx = M @ x
+    r = system.b - Mx
+    k = int(np.diff(M.tocsr().indptr).max(initial=1))
+    pad = (k + 2) * UNIT_ROUNDOFF * (abs(M) @ np.abs(x) + np.abs(system.b))
+    rmax = float(np.max(np.abs(r) + pad))
+    if UNIT_ROUNDOFF * float(w.max()) >= 0.01:
+        return x, None
+    err = rmax * w * 1.02 + 2 * UNIT_ROUNDOFF * np.abs(x)
+    return x, err
+
+
+def elimination_solve(system: System):
+    """Subtraction-free state elimination (the GTH idea) on a small deterministic system.
+
+    Every denominator ``1 - p_kk`` is computed as the sum of the remaining outgoing
+    probabilities, so no cancellation occurs; the result has a small *relative* error
+    (entrywise perturbation theory, O'Cinneide 1993).  Dense: O(m^3).
+    """
+    m = system.m
+    M = system.A.toarray()
+    y = system.b.astype(float).copy()            # value flowing into known states
+    out = system.leave.astype(float).copy()      # mass into known states (any value)
+    np.fill_diagonal(M, 0.0)
+    for k in range(m):
+        den = M[k, k + 1:].sum() + out[k]
+        if den <= 0:
+            raise NumericalError(f"state {int(system.states[k])} cannot leave the undecided "
+                                 f"states (elimination)")
+        f = M[k + 1:, k] / den
+        nz = np.flatnonzero(f)
+        if nz.size:
+            rows = k + 1 + nz
+            M[np.ix_(rows, np.arange(k + 1, m))] += np.outer(f[nz], M[k, k + 1:])
+            y[rows] += f[nz] * y[k]
+            out[rows] += f[nz] * out[k]
+        M[k + 1:, k] = 0.0
+        M[k, k] = den  # store the denominator
+    x = np.zeros(m)
+    for k in range(m - 1, -1, -1):
+        x[k] = (M[k, k + 1:] @ x[k + 1:] + y[k]) / M[k, k]
+    return x
+
+
+# ----------------------------------------------------------------------------- acyclic
+def acyclic_layers(system: System):
+    """Topological layers of the system's graph without self-loops, or ``None`` if it has a
+    cycle of length >= 2.  Layer 0 depends only on known states."""
+    m = system.m
+    A = system.A
+    nr = nnz_rows(A)
+    own = system.row_state[nr]
+    off = A.indices != own
+    outdeg = np.bincount(own[off], minlength=m)
+    T = sp.csr_matrix((np.ones(int(off.sum())), (A.indices[off], own[off])), shape=(m, m))
+    layer = np.full(m, -1, np.int64)
+    frontier = np.flatnonzero(outdeg == 0)
+    L = 0
+    done = 0
+    while frontier.size:
+        layer[frontier] = L
+        done += frontier.size
+        sub = T[frontier]
+        dec = np.bincount(sub.indices, weights=sub.data, minlength=m).astype(np.int64)
+        outdeg = outdeg - dec
+        frontier = np.flatnonzero((outdeg == 0) & (layer == -1) & (dec > 0))
+        L += 1
+    if done < m:
+        return None
+    return layer
+
+
+def acyclic_solve(system: System, opt, layer: np.ndarray):
+    """One backward pass over the layers; self-loops are divided out subtraction-free.
+
+    Exact up to floating-point rounding.  Returns ``(x, choice)`` with the local optimal
+    choice per state (rows that only loop on their state are never chosen).
+    """
+    m = system.m
+    A = system.A
+    rs = system.row_state
+    nr = nnz_rows(A)
+    off = A.indices != rs[nr]
+    row_layer = layer[rs]
+    order = np.argsort(row_layer, kind="stable")
+    keep_entries = off
+    Aoff = sp.csr_matrix((A.data[keep_entries], A.indices[keep_entries],
+                          np.concatenate([[0], np.cumsum(np.bincount(
+                              nr[keep_entries], minlength=A.shape[0]))])), shape=A.shape)
+    Ap = Aoff[order]
+    bp = system.b[order]
+    den = system.offdiag[order]
+    rsp = rs[order]
+    layer_rows = np.searchsorted(row_layer[order], np.arange(int(layer.max(initial=-1)) + 2))
+    x = np.zeros(m)
+    choice = np.zeros(m, np.int64)
+    bad = -np.inf if opt == "max" else np.inf
+    for L in range(len(layer_rows) - 1):
+        a, b = int(layer_rows[L]), int(layer_rows[L + 1])
+        if a == b:
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            val = (Ap[a:b] @ x + bp[a:b]) / den[a:b]
+        dead = den[a:b] <= 0
+        owners = rsp[a:b]
+        starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
+        states = owners[starts]
+        if opt is None or system.deterministic:
+            v = np.where(dead, 0.0, val)[starts] if dead.any() else val[starts]
+            x[states] = v
+            continue
+        val = np.where(dead, bad, val)
+        red = (np.maximum if opt == "max" else np.minimum).reduceat(val, starts)
+        red = np.where(np.isinf(red) & (red == bad), 0.0, red)
+        x[states] = red
+        # first optimal row of each state
+        hit = (val == np.repeat(red, np.diff(np.append(starts, b - a))))
+        idx = np.where(hit, np.arange(b - a), b - a)
+        first = np.minimum.reduceat(idx, starts)
+        glob_rows = order[a + np.minimum(first, b - a - 1)]
+        choice[states] = glob_rows - system.gs[states]
+    return x, choice
+
+
+# ----------------------------------------------------------------------------- policy it.
+def evaluate_policy(system: System, choice: np.ndarray):
+    rows = system.gs[:-1] + choice
+    sub = System(system.A[rows], system.b[rows], np.arange(system.m + 1), system.states,
+                 system.rows[rows], system.closed[rows], system.offdiag[rows],
+                 system.leave[rows])
+    return sub
+
+
+def policy_iteration(system: System, opt, choice: np.ndarray, env):
+    """Howard's policy iteration from a proper policy; switches only on strict improvement.
+    Returns ``(x, choice, iterations)``."""
+    bell = Bellman(system, opt)
+    choice = choice.astype(np.int64, copy=True)
+    for k in range(1, 10_000):
+        sub = evaluate_policy(system, choice)
+        x, _ = linear_solve(sub, env)
+        if not np.isfinite(x).all():
+            raise NumericalError("policy evaluation failed (improper policy?)")
+        q = bell.q(x)
+        best = bell.reduce(q)
+        cur = q[system.gs[:-1] + choice]
+        tol = 1e-12 * np.maximum(1.0, np.abs(x))
+        better = (best > cur + tol) if opt == "max" else (best < cur - tol)
+        if not better.any():
+            return x, choice, k
+        new = bell.argopt(q, best)
+        choice[better] = new[better]
+    raise NotConvergedError("policy iteration did not stabilise", iterations=k, residual=0.0)
+
+
+def proper_policy(system: System) -> np.ndarray:
+    """A policy that leaves the system almost surely: at every state a row that moves one
+    BFS layer closer to a row with mass leaving the system (the ProbGreater0E/Prob1E
+    scheduler of design/algorithms.md section 10).  States that cannot leave get row 0."""
+    from .graph import back_reach, group_first
+
+    g = _Graph(system)
+    exits = system.leave > 0
+    src = np.zeros(system.m, bool)
+    src[system.row_state[exits]] = True
+    _, dist = back_reach(g, src, distances=True)
+    big = np.iinfo(np.int64).max // 2
+    d = np.where(dist < 0, big, dist)
+    A = system.A
+    rowmin = np.full(A.shape[0], big, np.int64)
+    nz = np.diff(A.indptr) > 0
+    if A.nnz:
+        rowmin[nz] = np.minimum.reduceat(d[A.indices], A.indptr[:-1][nz])
+    rs = system.row_state
+    good = np.where(d[rs] == 0, exits, rowmin == d[rs] - 1)
+    first = group_first(g, good)
+    return np.where(first >= 0, first - system.gs[:-1], 0)
+
+
+# ----------------------------------------------------------------------------- EC collapse
+class _Graph:
+    """Adapter so the graph algorithms run on a System."""
+
+    def __init__(self, system: System):
+        self.transitions = system.A
+        self.group_starts = system.gs
+        self.row_state = system.row_state
+        self.n_states = system.m
+        self.n_choices = system.n_rows
+
+    @property
+    def transposed(self):
+        if "_t" not in self.__dict__:
+            self._t = self.transitions.T.tocsr()
+        return self._t
+
+
+def collapse_end_components(system: System, rows: np.ndarray | None = None):
+    """Collapse the maximal end components of the system (using only closed rows, further
+    restricted to ``rows``).  Returns ``(quotient, new_id, mec_label)`` or ``(system,
+    identity, None)`` when there is none.  The quotient's ``rows`` index the parent's rows.
+    """
+    m = system.m
+    allowed = system.closed.copy()
+    if rows is not None:
+        allowed &= rows
+    if not allowed.any() or m == 0:
+        return system, np.arange(m), None
+    label, internal = maximal_end_components(_Graph(system), np.ones(m, bool), allowed)
+    if (label < 0).all():
+        return system, np.arange(m), None
+    k = int(label.max()) + 1
+    non = label < 0
+    new_id = np.empty(m, np.int64)
+    n_non = int(non.sum())
+    new_id[non] = np.arange(n_non)
+    new_id[~non] = n_non + label[~non]
+    mq = n_non + k
+    keep_rows = np.flatnonzero(~internal)
+    owner = new_id[system.row_state[keep_rows]]
+    order = np.argsort(owner, kind="stable")
+    keep_rows = keep_rows[order]
+    owner = owner[order]
+    counts = np.bincount(owner, minlength=mq)
+    # a collapsed state without exit rows gets one empty row (value 0)
+    empty = np.flatnonzero(counts == 0)
+    sub = system.A[keep_rows].tocoo()
+    rows_idx = sub.row
+    A_rows = np.concatenate([keep_rows, np.full(empty.size, -1)])
+    A_owner = np.concatenate([owner, empty])
+    order2 = np.argsort(A_owner, kind="stable")
+    inv = np.empty_like(order2)
+    inv[order2] = np.arange(order2.size)
+    Aq = sp.csr_matrix((sub.data, (inv[rows_idx], new_id[sub.col])),
+                       shape=(A_rows.size, mq))
+    Aq.sum_duplicates()
+    A_rows = A_rows[order2]
+    valid = A_rows >= 0
+    safe = np.where(valid, A_rows, 0)
+    b = np.where(valid, system.b[safe], 0.0)
+    closed = np.where(valid, system.closed[safe], False)
+    # probability of leaving the quotient state, summed from stored entries (no 1 - p)
+    own = A_owner[order2]
+    nr = nnz_rows(Aq)
+    off = Aq.indices != own[nr]
+    leave = np.where(valid, system.leave[safe], 0.0)
+    offdiag = np.bincount(nr[off], weights=Aq.data[off], minlength=Aq.shape[0]) + leave
+    gs = np.concatenate([[0], np.cumsum(np.bincount(own, minlength=mq))])
+    states = np.full(mq, -1, np.int64)
+    states[new_id[non]] = system.states[non]
+    q = System(Aq, b, gs, states, A_rows, closed, offdiag, leave)
+    return q, new_id, label
+

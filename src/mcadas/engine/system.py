@@ -1,0 +1,149 @@
+"""The equation system on the undecided states, and the one Bellman operator.
+
+After the graph precomputation fixes the states whose value is known, every quantitative
+problem is ``x = opt_rows(A x + b)`` on the ``m`` undecided ("maybe") states: ``A`` holds
+the rows (choices) of those states restricted to maybe columns, and ``b`` the known part
+(probability mass into ``yes``, plus rewards).  Every iterative method and every scheduler
+extraction goes through :class:`Bellman`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .graph import nnz_rows
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    A: sp.csr_matrix        # R' x m
+    b: np.ndarray           # R'
+    gs: np.ndarray          # m + 1 group starts
+    states: np.ndarray      # m: original state ids
+    rows: np.ndarray        # R': original row ids (or ids into a parent system)
+    closed: np.ndarray      # R': all successors inside the undecided states
+    offdiag: np.ndarray     # R': probability of leaving the row's own state (subtraction-free)
+    leave: np.ndarray       # R': probability of going to a state outside the system
+
+    @property
+    def m(self) -> int:
+        return self.A.shape[1]
+
+    @property
+    def n_rows(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def deterministic(self) -> bool:
+        """One row per state (a DTMC, or an MDP restricted to a policy)."""
+        return self.n_rows == self.m
+
+    @property
+    def row_state(self) -> np.ndarray:
+        d = self.__dict__
+        if "_rs" not in d:
+            object.__setattr__(self, "_rs", np.repeat(np.arange(self.m), np.diff(self.gs)))
+        return d["_rs"]
+
+    def restrict_rows(self, keep: np.ndarray) -> "System":
+        """Drop rows (every state must keep at least one)."""
+        counts = np.bincount(self.row_state[keep], minlength=self.m)
+        if (counts == 0).any():
+            raise AssertionError("restricting rows left a state without a choice")
+        return System(self.A[np.flatnonzero(keep)], self.b[keep],
+                      np.concatenate([[0], np.cumsum(counts)]), self.states,
+                      self.rows[keep], self.closed[keep], self.offdiag[keep],
+                      self.leave[keep])
+
+
+def make_system(model, maybe: np.ndarray, known: np.ndarray,
+                row_rewards: np.ndarray | None = None,
+                allowed_rows: np.ndarray | None = None) -> System:
+    """Build the system on ``maybe`` with values ``known`` on the other states.
+
+    ``allowed_rows`` (global row mask) removes rows, e.g. rows leading to infinite reward.
+    """
+    P = model.transitions
+    rs = model.row_state
+    rows_mask = maybe[rs]
+    if allowed_rows is not None:
+        rows_mask &= allowed_rows
+    rows = np.flatnonzero(rows_mask)
+    sub = P[rows]
+    states = np.flatnonzero(maybe)
+    new_id = np.full(model.n_states, -1, np.int64)
+    new_id[states] = np.arange(states.size)
+    col_in = maybe[sub.indices]
+    nr = nnz_rows(sub)
+    kv = np.where(maybe, 0.0, known)
+    b = np.bincount(nr, weights=sub.data * kv[sub.indices], minlength=rows.size)
+    if row_rewards is not None:
+        b = b + row_rewards[rows]
+    A = sp.csr_matrix((sub.data[col_in], new_id[sub.indices[col_in]], np.concatenate(
+        [[0], np.cumsum(np.bincount(nr[col_in], minlength=rows.size))])),
+        shape=(rows.size, states.size))
+    closed = np.bincount(nr[~col_in], minlength=rows.size) == 0
+    leave = np.bincount(nr[~col_in], weights=sub.data[~col_in], minlength=rows.size)
+    own = rs[rows][nr]
+    off = sub.indices != own
+    offdiag = np.bincount(nr[off], weights=sub.data[off], minlength=rows.size)
+    counts = np.bincount(new_id[rs[rows]], minlength=states.size)
+    gs = np.concatenate([[0], np.cumsum(counts)])
+    return System(A, b, gs, states, rows, closed, offdiag, leave)
+
+
+class Bellman:
+    """``q = A x + b``, reduced per state by min or max; the argopt per state.
+
+    ``opt`` is ``"min"``, ``"max"`` or ``None`` (one row per state).
+    """
+
+    def __init__(self, system: System, opt: str | None):
+        self.system = system
+        self.opt = None if system.deterministic else opt
+        if self.opt is None and not system.deterministic:
+            raise ValueError("an MDP system needs opt='min' or 'max'")
+        self._starts = system.gs[:-1]
+        self._reduce = {"max": np.maximum.reduceat, "min": np.minimum.reduceat,
+                        None: None}[self.opt]
+
+    def q(self, x: np.ndarray) -> np.ndarray:
+        return self.system.A @ x + self.system.b
+
+    def reduce(self, q: np.ndarray) -> np.ndarray:
+        if self._reduce is None:
+            return q
+        if q.size == 0:
+            return np.zeros(self.system.m)
+        return self._reduce(q, self._starts)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.reduce(self.q(x))
+
+    def argopt(self, q: np.ndarray, v: np.ndarray | None = None, tol: float = 0.0,
+               prefer: np.ndarray | None = None) -> np.ndarray:
+        """Local index of the first optimal row of each state (``q`` within ``tol`` of the
+        optimum).  ``prefer`` (local indices) is kept where it is still optimal."""
+        sysm = self.system
+        if self.opt is None:
+            return np.zeros(sysm.m, np.int64)
+        if v is None:
+            v = self.reduce(q)
+        good = self.optimal_rows(q, v, tol)
+        R = q.size
+        idx = np.where(good, np.arange(R), R)
+        first = np.minimum.reduceat(idx, self._starts) - self._starts
+        if prefer is not None:
+            pr = self._starts + prefer
+            keep = good[pr]
+            first = np.where(keep, prefer, first)
+        return first.astype(np.int64)
+
+    def optimal_rows(self, q: np.ndarray, v: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        vr = v[self.system.row_state]
+        if self.opt == "max":
+            return q >= vr - tol
+        return q <= vr + tol

@@ -1,0 +1,132 @@
+"""CheckResult: what a property check returns."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class CheckResult:
+    """The answer to one property.
+
+    Attributes
+    ----------
+    property
+        The property as text (printed back from the parsed AST).
+    values
+        One value per state (float; bool for bounded queries and state formulas).
+    value
+        The value at the initial state; with several initial states, a numeric query
+        gives the range ``(min, max)`` as PRISM does and a boolean one holds if it holds
+        in all of them.  ``filter(...)`` properties give the filter's value.
+    lower, upper
+        Per-state guaranteed bounds (equal to ``values`` for exact results).
+    accuracy
+        ``exact``, ``bounded`` (truth lies in [lower, upper]) or ``estimated``.
+    method, iterations, time_s
+        How the number was computed and how long it took.
+    scheduler
+        An optimal scheduler (:class:`~mcadas.models.Scheduler` or
+        :class:`~mcadas.models.StepScheduler`) for MDP queries when requested.
+    """
+
+    property: str
+    values: np.ndarray
+    value: object
+    lower: np.ndarray | None
+    upper: np.ndarray | None
+    accuracy: str
+    method: str
+    iterations: int = 0
+    time_s: float = 0.0
+    states: int = 0
+    initial_states: np.ndarray | None = None
+    scheduler: object | None = None
+    notes: tuple = field(default_factory=tuple)
+
+    @property
+    def is_boolean(self) -> bool:
+        return isinstance(self.value, (bool, np.bool_))
+
+    @property
+    def value_lower(self):
+        """Guaranteed lower bound of :attr:`value` (numeric queries)."""
+        return self._at_init(self.lower, min)
+
+    @property
+    def value_upper(self):
+        return self._at_init(self.upper, max)
+
+    def _at_init(self, arr, pick):
+        if arr is None or self.is_boolean or self.initial_states is None:
+            return None
+        v = arr[self.initial_states]
+        return float(pick(v)) if v.size else None
+
+    def __float__(self) -> float:
+        if isinstance(self.value, tuple):
+            raise TypeError("the property has a range of values over several initial states")
+        return float(self.value)
+
+    def __bool__(self) -> bool:
+        if self.is_boolean:
+            return bool(self.value)
+        raise TypeError("a numeric result has no truth value; compare result.value")
+
+    def summary(self) -> str:
+        """One line for humans: ``0.48879808 (exact, acyclic, 0.002 s)``."""
+        v = _fmt(self.value)
+        extra = ""
+        lo, up = self.value_lower, self.value_upper
+        if self.accuracy == "bounded" and lo is not None and not self.is_boolean:
+            extra = f" in [{_fmt(lo)}, {_fmt(up)}]"
+        return f"{v}{extra} ({self.accuracy}, {self.method}, {self.time_s:.3g} s)"
+
+    def to_json(self) -> dict:
+        return {"property": self.property, "value": _json_value(self.value),
+                "lower": _json_value(self.value_lower), "upper": _json_value(self.value_upper),
+                "accuracy": self.accuracy, "method": self.method,
+                "iterations": int(self.iterations), "states": int(self.states),
+                "time_s": round(float(self.time_s), 6),
+                **({"notes": list(self.notes)} if self.notes else {})}
+
+    def __repr__(self):
+        return f"CheckResult({self.property!r}: {self.summary()})"
+
+
+def _fmt(v) -> str:
+    if isinstance(v, tuple):
+        return f"[{_fmt(v[0])}, {_fmt(v[1])}]"
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if v is None:
+        return "-"
+    f = float(v)
+    if math.isinf(f):
+        return "inf" if f > 0 else "-inf"
+    if math.isnan(f):
+        return "nan"
+    return f"{f:.10g}"
+
+
+def _json_value(v):
+    if v is None:
+        return None
+    if isinstance(v, tuple):
+        return [_json_value(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    f = float(v)
+    if math.isinf(f):
+        return "inf" if f > 0 else "-inf"
+    if math.isnan(f):
+        return "nan"
+    return f
+
+
+def dumps(result: CheckResult) -> str:
+    return json.dumps(result.to_json())

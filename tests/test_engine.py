@@ -1,0 +1,436 @@
+"""The numeric engines on small models with exact answers (design/algorithms.md section 13),
+under every method, plus scheduler re-checks on the induced DTMC."""
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from mcadas.engine import (SolverEnv, bounded_until_probabilities, cumulative_rewards,
+                           instantaneous_rewards, long_run_rewards, next_probabilities,
+                           reachability_probabilities, reachability_rewards,
+                           steady_state_probabilities, total_rewards, until_probabilities)
+from mcadas.engine import graph
+from mcadas.errors import NotConvergedError, UnsupportedError
+from mcadas.models import Dtmc, Mdp, ModelBuilder, RewardModel
+
+ALL = ["auto", "acyclic", "topological", "interval", "value", "policy"]
+DTMC_ALL = ALL + ["linear", "elimination"]
+CYCLIC = ["auto", "topological", "interval", "value", "policy"]
+
+
+def mdp(spec, init="s0", rewards=None):
+    """spec: {state: [(action, {succ: prob}), ...]}; rewards: {(state, action): r}."""
+    b = ModelBuilder("mdp")
+    for s, choices in spec.items():
+        for a, dist in choices:
+            b.add_choice(s, dist, action=a, reward=(rewards or {}).get((s, a), 0.0))
+    return b, b.build(initial=init)
+
+
+def mask(b, m, *names):
+    x = np.zeros(m.n_states, bool)
+    for n in names:
+        x[b.state(n)] = True
+    return x
+
+
+def close(res_values, expected, tol=1e-6):
+    return np.allclose(res_values, expected, atol=tol, rtol=0)
+
+
+def check_scheduler(model, res, target, expected_init, tol=1e-6):
+    d = model.induced_dtmc(res.scheduler)
+    got = reachability_probabilities(d, target).values[model.initial_states[0]]
+    assert got == pytest.approx(expected_init, abs=tol)
+
+
+def env(method):
+    return SolverEnv(method=method)
+
+
+def _skip_if_inapplicable(method, model):
+    """The acyclic method refuses cyclic models by design (tested separately)."""
+    return method == "acyclic"
+
+
+# ------------------------------------------------------------------------------ T1
+@pytest.mark.parametrize("method", DTMC_ALL)
+def test_t1_dtmc_until_and_qualitative_sets(method):
+    P = sp.csr_matrix(np.array([[0, .5, .5, 0], [0, 0, 0, 1], [0, 0, 0, 1], [0, 0, 0, 1.]]))
+    m = Dtmc(P, initial_states=[0])
+    phi = np.array([1, 1, 0, 0], bool)
+    psi = np.array([0, 0, 0, 1], bool)
+    r = until_probabilities(m, phi, psi, env=env(method))
+    assert r.values.tolist() == [0.5, 1.0, 0.0, 1.0]
+    assert graph.prob0(m, phi, psi).tolist() == [False, False, True, False]
+    assert graph.prob1(m, phi, psi).tolist() == [False, True, False, True]
+    assert reachability_probabilities(m, psi, env=env(method)).values.tolist() == [1, 1, 1, 1]
+
+
+# ------------------------------------------------------------------------------ T2
+@pytest.mark.parametrize("method", ALL)
+def test_t2_end_component_trap(method):
+    b, m = mdp({"s0": [("a", {"s0": 1}), ("b", {"g": .5, "x": .5})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]})
+    g = mask(b, m, "g")
+    rmax = reachability_probabilities(m, g, opt="max", env=env(method), scheduler=True)
+    rmin = reachability_probabilities(m, g, opt="min", env=env(method), scheduler=True)
+    s0 = b.state("s0")
+    assert rmax.values[s0] == pytest.approx(0.5, abs=1e-6)
+    assert rmin.values[s0] == 0.0
+    assert rmax.scheduler.choices[s0] == 1      # must pick b
+    check_scheduler(m, rmax, g, 0.5)
+    check_scheduler(m, rmin, g, 0.0)
+    assert rmax.lower[s0] <= 0.5 <= rmax.upper[s0] or method == "value"
+
+
+def test_t2_interval_iteration_without_collapse_cannot_converge():
+    """The upper sequence sticks at 1 on an uncollapsed end component (why we collapse)."""
+    from mcadas.engine.solvers import interval_iteration
+    from mcadas.engine.system import make_system
+    b, m = mdp({"s0": [("a", {"s0": 1}), ("b", {"g": .5, "x": .5})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]})
+    maybe = mask(b, m, "s0")
+    system = make_system(m, maybe, mask(b, m, "g").astype(float))
+    with pytest.raises(NotConvergedError):
+        interval_iteration(system, "max", np.zeros(1), np.ones(1),
+                           SolverEnv(max_iterations=200))
+
+
+# ------------------------------------------------------------------------------ T3
+@pytest.mark.parametrize("method", CYCLIC)
+def test_t3_exit_at_another_state(method):
+    b, m = mdp({"s0": [("a", {"s1": 1}), ("b", {"g": .5, "x": .5})],
+                "s1": [("c", {"s0": 1}), ("d", {"g": .9, "x": .1})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]})
+    g = mask(b, m, "g")
+    r = reachability_probabilities(m, g, opt="max", env=env(method), scheduler=True)
+    assert r.values[b.state("s0")] == pytest.approx(0.9, abs=1e-6)
+    assert r.values[b.state("s1")] == pytest.approx(0.9, abs=1e-6)
+    check_scheduler(m, r, g, 0.9)
+    rmin = reachability_probabilities(m, g, opt="min", env=env(method))
+    assert rmin.values[b.state("s0")] == 0.0
+
+
+def test_t3_mec_decomposition():
+    b, m = mdp({"s0": [("a", {"s1": 1}), ("b", {"g": .5, "x": .5})],
+                "s1": [("c", {"s0": 1}), ("d", {"g": .9, "x": .1})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]})
+    maybe = mask(b, m, "s0", "s1")
+    label, internal = graph.maximal_end_components(m, maybe)
+    assert label[b.state("s0")] == label[b.state("s1")] >= 0
+    assert internal.tolist() == [True, False, True, False, False, False]
+
+
+# ------------------------------------------------------------------------------ T4-T6
+@pytest.mark.parametrize("method", CYCLIC)
+def test_t4_zero_reward_end_component_for_rmin(method):
+    b, m = mdp({"s0": [("a", {"s0": 1}), ("b", {"g": 1})], "g": [("g", {"g": 1})]},
+               rewards={("s0", "b"): 1.0})
+    g = mask(b, m, "g")
+    rew = m.rewards[""].per_row(m.row_state)
+    rmin = reachability_rewards(m, rew, g, opt="min", env=env(method), scheduler=True)
+    assert rmin.values[0] == pytest.approx(1.0, rel=1e-6)
+    assert rmin.scheduler.choices[0] == 1
+    rmax = reachability_rewards(m, rew, g, opt="max", env=env(method))
+    assert rmax.values[0] == np.inf
+
+
+@pytest.mark.parametrize("method", CYCLIC)
+def test_t5_positive_reward_end_component(method):
+    b, m = mdp({"s0": [("a", {"s0": 1}), ("b", {"g": 1})], "g": [("g", {"g": 1})]},
+               rewards={("s0", "a"): 1.0, ("s0", "b"): 3.0})
+    rew = m.rewards[""].per_row(m.row_state)
+    g = mask(b, m, "g")
+    assert reachability_rewards(m, rew, g, opt="min", env=env(method)).values[0] == \
+        pytest.approx(3.0, rel=1e-6)
+    assert reachability_rewards(m, rew, g, opt="max", env=env(method)).values[0] == np.inf
+
+
+@pytest.mark.parametrize("method", CYCLIC)
+def test_t6_reward_bounds(method):
+    b, m = mdp({"s0": [("a", {"g": 1}), ("b", {"s0": .5, "g": .5})], "g": [("g", {"g": 1})]},
+               rewards={("s0", "a"): 2.0, ("s0", "b"): 3.0})
+    rew = m.rewards[""].per_row(m.row_state)
+    g = mask(b, m, "g")
+    rmax = reachability_rewards(m, rew, g, opt="max", env=env(method), scheduler=True)
+    rmin = reachability_rewards(m, rew, g, opt="min", env=env(method), scheduler=True)
+    assert rmax.values[0] == pytest.approx(6.0, rel=1e-6)
+    assert rmin.values[0] == pytest.approx(2.0, rel=1e-6)
+    assert rmax.scheduler.choices[0] == 1 and rmin.scheduler.choices[0] == 0
+    if method != "value":
+        assert rmax.lower[0] <= 6.0 <= rmax.upper[0]
+
+
+# ------------------------------------------------------------------------------ T7-T9
+@pytest.mark.parametrize("method", DTMC_ALL)
+def test_t7_infinite_reward(method):
+    P = sp.csr_matrix(np.array([[0, .5, .5], [0, 1, 0], [0, 0, 1.]]))
+    m = Dtmc(P, initial_states=[0], rewards={"r": RewardModel(state=np.array([1., 0, 0]))})
+    g = np.array([0, 1, 0], bool)
+    assert reachability_probabilities(m, g, env=env(method)).values[0] == 0.5
+    assert reachability_rewards(m, m.rewards["r"].per_row(m.row_state), g,
+                                env=env(method)).values[0] == np.inf
+
+
+def test_t8_reward_timing():
+    P = sp.csr_matrix(np.array([[0, 1.], [0, 1.]]))
+    m = Dtmc(P, initial_states=[0], rewards={"r": RewardModel(state=np.array([1., 5.]))})
+    rew = m.rewards["r"].per_row(m.row_state)
+    t = np.array([False, True])
+    assert reachability_rewards(m, rew, t).values.tolist() == [1.0, 0.0]
+    assert cumulative_rewards(m, rew, 1).values[0] == 1
+    assert cumulative_rewards(m, rew, 2).values[0] == 6
+    assert instantaneous_rewards(m, m.rewards["r"].state, 0).values[0] == 1
+    assert instantaneous_rewards(m, m.rewards["r"].state, 1).values[0] == 5
+    assert total_rewards(m, rew).values[0] == np.inf
+
+
+def test_t9_transition_rewards_reduce_to_expectations():
+    # s0 -> s1 (1/2, reward 4), s0 -> s2 (1/2, reward 0): expected action reward 2
+    P = sp.csr_matrix(np.array([[0, .5, .5], [0, 1, 0], [0, 0, 1.]]))
+    m = Dtmc(P, initial_states=[0], rewards={"t": RewardModel(action=np.array([2., 0, 0]))})
+    t = np.array([0, 1, 1], bool)
+    assert reachability_rewards(m, m.rewards["t"].per_row(m.row_state), t).values[0] == 2.0
+
+
+# ------------------------------------------------------------------------------ T10
+def haddad_monmege(N, p=0.7, q=0.5):
+    src, dst, pr = [], [], []
+    for x in range(2 * N + 1):
+        if x == N:
+            src += [x, x]; dst += [N - 1, N + 1]; pr += [p, 1 - p]
+        elif 0 < x < N:
+            src += [x, x]; dst += [x - 1, N]; pr += [q, 1 - q]
+        elif N < x < 2 * N:
+            src += [x, x]; dst += [x + 1, N]; pr += [q, 1 - q]
+        else:
+            src += [x]; dst += [x]; pr += [1.0]
+    return Dtmc.from_arrays(2 * N + 1, src, dst, pr, initial_states=[N])
+
+
+@pytest.mark.parametrize("N", [10, 20, 40, 100, 300])
+def test_t10_haddad_monmege_defaults_are_right(N):
+    m = haddad_monmege(N)
+    target = np.zeros(m.n_states, bool)
+    target[0] = True
+    r = reachability_probabilities(m, target)
+    assert abs(r.values[N] - 0.7) <= 1e-6
+    assert r.accuracy in ("exact", "bounded")
+    assert r.lower[N] <= 0.7 <= r.upper[N]
+    done = target.copy()
+    done[2 * N] = True
+    steps = reachability_rewards(m, np.ones(m.n_choices), done).values[N]
+    assert steps == pytest.approx(3 * 2 ** (N - 1) - 2, rel=1e-6)
+
+
+def test_t10_naive_value_iteration_is_far_off_and_tagged_estimated():
+    m = haddad_monmege(20)
+    target = np.zeros(m.n_states, bool)
+    target[0] = True
+    r = reachability_probabilities(m, target, env=SolverEnv(method="value"))
+    assert r.accuracy == "estimated"
+    assert abs(r.values[20] - 0.7) > 0.1
+
+
+def test_t10_linear_certificate_rejects_ill_conditioned_solve():
+    from mcadas.engine.solvers import linear_solve
+    from mcadas.engine.system import make_system
+    m = haddad_monmege(40)
+    target = np.zeros(m.n_states, bool)
+    target[0] = True
+    no = graph.prob0(m, np.ones(m.n_states, bool), target)
+    maybe = ~(no | target)
+    x, err = linear_solve(make_system(m, maybe, target.astype(float)), SolverEnv())
+    assert err is None or err.max() > 1e-6
+
+
+def test_iteration_limit_raises_with_residual():
+    m = haddad_monmege(12)
+    target = np.zeros(m.n_states, bool)
+    target[0] = True
+    with pytest.raises(NotConvergedError) as e:
+        reachability_probabilities(m, target, env=SolverEnv(method="interval",
+                                                             max_iterations=50))
+    assert e.value.iterations == 50 and e.value.residual > 0
+
+
+# ------------------------------------------------------------------------------ T11-T13
+def test_t11_qualitative_sets():
+    b, m = mdp({"s0": [("a", {"g": 1}), ("b", {"s0": 1})], "s1": [("c", {"s1": .5, "g": .5})],
+                "g": [("g", {"g": 1})]})
+    g = mask(b, m, "g")
+    t = np.ones(m.n_states, bool)
+    s0, s1 = b.state("s0"), b.state("s1")
+    assert graph.prob1e(m, t, g)[s0] and not graph.prob1a(m, t, g)[s0]
+    assert graph.prob0e(m, t, g)[s0]
+    assert graph.prob1a(m, t, g)[s1]
+    for opt, v0 in (("max", 1.0), ("min", 0.0)):
+        r = reachability_probabilities(m, g, opt=opt)
+        assert r.values[s0] == v0 and r.values[s1] == 1.0
+
+
+def test_t12_mec_needs_second_round():
+    b, m = mdp({0: [("a", {1: .5, 2: .5})], 1: [("b", {0: 1}), ("b2", {1: 1})],
+                2: [("c", {3: 1})], 3: [("d", {2: 1})]}, init=0)
+    label, internal = graph.maximal_end_components(m, np.ones(4, bool))
+    assert label[0] == -1
+    assert label[1] >= 0 and label[2] == label[3] >= 0 and label[1] != label[2]
+    assert internal.tolist() == [False, False, True, True, True]
+
+
+def test_t13_step_dependent_scheduler():
+    b, m = mdp({"s0": [("a", {"g": .5, "x": .5}), ("b", {"s1": 1})], "s1": [("c", {"g": 1})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]})
+    g = mask(b, m, "g")
+    t = np.ones(m.n_states, bool)
+    s0 = b.state("s0")
+    assert bounded_until_probabilities(m, t, g, 1, opt="max").values[s0] == 0.5
+    r2 = bounded_until_probabilities(m, t, g, 2, opt="max", scheduler=True)
+    assert r2.values[s0] == 1.0
+    assert bounded_until_probabilities(m, t, g, 2, opt="min").values[s0] == 0.5
+    sch = r2.scheduler
+    assert sch.choice(s0, 0) == 1          # 2 steps left: b
+    r1 = bounded_until_probabilities(m, t, g, 1, opt="max", scheduler=True)
+    assert r1.scheduler.choice(s0, 0) == 0  # 1 step left: a
+    # replay the step-dependent scheduler by unfolding: value must be 1
+    x = g.astype(float)
+    decisions = list(sch.decisions())
+    for step in reversed(range(2)):
+        rows = m.group_starts[:-1] + decisions[step]
+        x = np.where(g, 1.0, m.transitions[rows] @ x)
+    assert x[s0] == 1.0
+
+
+# ------------------------------------------------------------------------------ T14-T17
+def test_t14_bounded_and_next():
+    m = Dtmc(sp.csr_matrix(np.array([[.5, .5], [0, 1.]])), initial_states=[0])
+    g = np.array([False, True])
+    t = np.ones(2, bool)
+    assert bounded_until_probabilities(m, t, g, 3).values[0] == 0.875
+    assert next_probabilities(m, g).values[0] == 0.5
+    # G<=3 !g = 1 - F<=3 g
+    assert 1 - bounded_until_probabilities(m, t, g, 3).values[0] == 0.125
+
+
+def test_bounded_interval_until():
+    # s0 -> s1 -> g chain: F[2,2] g holds, F[0,1] g does not
+    m = Dtmc(sp.csr_matrix(np.array([[0, 1., 0], [0, 0, 1.], [0, 0, 1.]])),
+             initial_states=[0])
+    g = np.array([False, False, True])
+    t = np.ones(3, bool)
+    assert bounded_until_probabilities(m, t, g, 0, lower_steps=2).values[0] == 1.0
+    assert bounded_until_probabilities(m, t, g, 1, lower_steps=0).values[0] == 0.0
+    assert bounded_until_probabilities(m, t, g, None, lower_steps=3).values[0] == 1.0
+
+
+@pytest.mark.parametrize("method", ["policy", "interval", "auto", "topological", "value"])
+def test_t15_policy_iteration_needs_proper_policy(method):
+    b, m = mdp({"s0": [("a", {"s0": 1}), ("b", {"g": .5, "x": .5})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]})
+    r = reachability_probabilities(m, mask(b, m, "g"), opt="max", env=env(method))
+    assert r.values[0] == pytest.approx(0.5, abs=1e-6)
+
+
+@pytest.mark.parametrize("method", ALL)
+def test_t16_acyclic_solver(method):
+    b, m = mdp({0: [("a", {1: .5, 2: .5}), ("b", {2: 1})], 1: [("c", {"g": .6, "x": .4})],
+                2: [("d", {"g": .9, "x": .1}), ("e", {1: 1})], "g": [("g", {"g": 1})],
+                "x": [("x", {"x": 1})]}, init=0)
+    g = mask(b, m, "g")
+    rmax = reachability_probabilities(m, g, opt="max", env=env(method), scheduler=True)
+    rmin = reachability_probabilities(m, g, opt="min", env=env(method), scheduler=True)
+    assert close(rmax.values[:3], [0.9, 0.6, 0.9])
+    assert close(rmin.values[:3], [0.6, 0.6, 0.6])
+    check_scheduler(m, rmax, g, 0.9)
+    check_scheduler(m, rmin, g, 0.6)
+    if method in ("auto", "acyclic"):
+        assert rmax.accuracy == "exact" and rmax.method == "acyclic"
+
+
+@pytest.mark.parametrize("method", DTMC_ALL)
+def test_t17_self_loop_divided_out(method):
+    m = Dtmc(sp.csr_matrix(np.array([[.5, .25, .25], [0, 1, 0], [0, 0, 1.]])),
+             initial_states=[0])
+    r = reachability_probabilities(m, np.array([False, True, False]), env=env(method))
+    assert r.values[0] == pytest.approx(0.5, abs=1e-6)
+    if method in ("auto", "acyclic"):
+        assert r.values[0] == 0.5 and r.accuracy == "exact"
+
+
+# ------------------------------------------------------------------------------ T18-T20
+def test_t18_total_vs_reachability_reward():
+    b, m = mdp({"s0": [("a", {"s0": 1}), ("b", {"s1": 1})], "s1": [("s", {"s1": 1})]},
+               rewards={("s0", "b"): 3.0})
+    rew = m.rewards[""].per_row(m.row_state)
+    s1 = mask(b, m, "s1")
+    assert reachability_rewards(m, rew, s1, opt="max").values[0] == np.inf
+    assert total_rewards(m, rew, opt="min").values[0] == 0.0
+
+
+def test_t19_positive_end_component_in_total():
+    b, m = mdp({"s0": [("a", {"s0": 1}), ("b", {"s1": 1})], "s1": [("s", {"s1": 1})]},
+               rewards={("s0", "a"): 1.0, ("s0", "b"): 5.0})
+    rew = m.rewards[""].per_row(m.row_state)
+    assert total_rewards(m, rew, opt="max").values[0] == np.inf
+    assert total_rewards(m, rew, opt="min").values[0] == pytest.approx(5.0, rel=1e-6)
+
+
+def test_t20_bscc_reward():
+    P = sp.csr_matrix(np.array([[0, .5, .5], [0, 1, 0], [0, 0, 1.]]))
+    m = Dtmc(P, initial_states=[0])
+    assert total_rewards(m, np.array([0., 0, 1])).values[0] == np.inf
+    assert total_rewards(m, np.array([2., 0, 0])).values[0] == 2.0
+
+
+def test_steady_state_and_long_run_reward():
+    # s0 -> BSCC {s1,s2} (1/2) that alternates, or -> s3 absorbing (1/2)
+    P = sp.csr_matrix(np.array([[0, .5, 0, .5], [0, 0, 1, 0], [0, .5, .5, 0], [0, 0, 0, 1.]]))
+    m = Dtmc(P, initial_states=[0])
+    # stationary on {1,2}: pi1 = 1/3, pi2 = 2/3
+    r = steady_state_probabilities(m, np.array([0, 0, 1, 0], bool))
+    assert r.values[0] == pytest.approx(Fraction(1, 3), abs=1e-12)
+    lr = long_run_rewards(m, np.array([0, 3., 0, 1.]))
+    assert lr.values[0] == pytest.approx(0.5 * 1 + 0.5 * 1, abs=1e-12)
+
+
+# ------------------------------------------------------------------------------ T25-T27
+def test_t25_deadlock_fixed_with_self_loop():
+    m = Dtmc(sp.csr_matrix(np.array([[0, 1., 0], [0, 0, 0], [0, 0, 1.]])), initial_states=[0],
+             fix_deadlocks=True)
+    g = np.array([False, False, True])
+    assert reachability_probabilities(m, g).values[0] == 0.0
+    assert reachability_rewards(m, np.ones(3), g).values[0] == np.inf
+
+
+def test_t26_nested_prob1e():
+    b, m = mdp({"s0": [("a", {"s1": .5, "x": .5})], "s1": [("c", {"g": 1})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]})
+    g = mask(b, m, "g")
+    p1e = graph.prob1e(m, np.ones(m.n_states, bool), g)
+    assert not p1e[b.state("s0")] and p1e[b.state("s1")] and p1e[b.state("g")]
+    assert reachability_probabilities(m, g, opt="max").values[b.state("s0")] == 0.5
+
+
+def test_t27_stored_zero_is_not_an_edge():
+    P = sp.csr_matrix((np.array([1.0, 0.0, 1.0, 1.0]), np.array([0, 1, 1, 2]),
+                       np.array([0, 2, 3, 4])), shape=(3, 3))
+    m = Dtmc(P, initial_states=[0])
+    assert m.n_transitions == 3
+    assert reachability_probabilities(m, np.array([False, True, False])).values[0] == 0.0
+
+
+def test_mdp_without_opt_is_refused():
+    b, m = mdp({"s0": [("a", {"s0": 1})]})
+    with pytest.raises(UnsupportedError, match="min or max"):
+        reachability_probabilities(m, np.array([True]))
+
+
+def test_acyclic_method_refuses_cycles():
+    m = haddad_monmege(3)
+    t = np.zeros(m.n_states, bool)
+    t[0] = True
+    with pytest.raises(UnsupportedError, match="self-loops"):
+        reachability_probabilities(m, t, env=SolverEnv(method="acyclic"))
