@@ -545,3 +545,23 @@ def test_adas_max_liveness(adas_tables):
     target = m.labels["end"] & (m.valuations["t"] < 21)
     assert initial_value(m, target, "max") == pytest.approx(0.75615121, abs=1e-7)
     assert initial_value(m, m.labels["end"], "max") == pytest.approx(0.758029438, abs=1e-7)
+
+
+@needs_ref
+def test_variant3_suggestions_only_on_old_table():
+    # README / SPEC section 8: explicit/adas_v3_1_30_22_50 is variant 3 (passive suggestions,
+    # gamma = 0.1, horizon 35) built with the old 250-run table, whose lane-change
+    # probabilities the generator rounds to 2 decimals (lc_decimals=2, the default)
+    from mcadas.adas.tables import load_control_table
+    human = load_tables(REF / "tables" / "human_final")
+    old = Tables(load_control_table(REF / "tables" / "human_old_250runs" / "control_table.csv"),
+                 human.acc, human.dm)
+    m = build_adas_mdp(Scenario(1, 30, 22, 50), old, Interventions(accel=False, steer=False))
+    assert (m.n_states, m.n_choices, m.n_transitions) == (9667, 14159, 23130)
+    assert initial_value(m, m.labels["crash"], "min") == pytest.approx(0.2942112825, abs=1e-7)
+    target = m.labels["end"] & (m.valuations["t"] < 19)
+    assert initial_value(m, target, "max") == pytest.approx(0.694892490, abs=1e-7)
+    # the reference valuations (without k_chosen) are exactly ours
+    names, vals = read_sta(REF / "explicit" / "adas_v3_1_30_22_50" / "out.sta")
+    ours = np.stack([m.valuations[n].astype(np.int64) for n in names], axis=1)
+    assert {tuple(r) for r in ours.tolist()} == {tuple(r) for r in vals.tolist()}
