@@ -350,6 +350,9 @@ def test_adas_l400_size(adas_tables):
     # README: explicit/adas_v5_L400_lane_penalising_1_30_22_50, road length 400 m
     m = build_adas_mdp(Scenario(1, 30, 22, 50, length=400), adas_tables)
     assert (m.n_states, m.n_choices, m.n_transitions) == (27862, 57869, 86098)
+    assert initial_value(m, m.labels["crash"], "min") == pytest.approx(0.14441734468692,
+                                                                     abs=1e-7)
+    assert (m.labels["end"] == (m.valuations["x"] == 400)).all()
 
 
 # ------------------------------------------------------------------------------------------
