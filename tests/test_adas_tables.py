@@ -358,6 +358,8 @@ def test_input_validation():
     with pytest.raises(ValueError, match="runs"):
         simulate_lane_changes(1, 10, 20, 20, runs=0)
     with pytest.raises(ValueError, match="gains"):
+        simulate_lane_changes([1, 1], 10, 20, 20, gains=np.ones((3, 2)), runs=2)
+    with pytest.raises(ValueError, match="broadcast"):
         simulate_lane_changes([1, 1], 10, 20, 20, gains=np.ones((3, 3)), runs=2)
     with pytest.raises(ValueError, match="gains"):
         simulate_control_table(gains=[(1.0, 2.0)], runs=1)

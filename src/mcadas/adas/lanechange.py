@@ -173,12 +173,18 @@ class LaneChangeResult:
 
 
 def _as_rows(o_lane, d, vi1, vi2, gains):
-    o_lane, d, vi1, vi2 = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a)) for a in
-                                                (o_lane, d, vi1, vi2)))
-    m = o_lane.shape[0]
-    if o_lane.ndim != 1:
-        raise ValueError("o_lane, d, vi1, vi2 must be scalars or 1-D arrays")
     g = np.asarray(gains, dtype=float)
+    keys = [np.atleast_1d(np.asarray(a)) for a in (o_lane, d, vi1, vi2)]
+    if any(k.ndim != 1 for k in keys):
+        raise ValueError("o_lane, d, vi1, vi2 must be scalars or 1-D arrays")
+    if g.ndim == 2:     # one gain triple per row: the keys broadcast against it too
+        keys.append(np.zeros(g.shape[0]))
+    try:
+        o_lane, d, vi1, vi2 = np.broadcast_arrays(*keys)[:4]
+    except ValueError:
+        raise ValueError(f"row keys and gains do not broadcast: shapes "
+                         f"{[k.shape for k in keys]}") from None
+    m = o_lane.shape[0]
     if g.shape == (3,):
         g = np.broadcast_to(g, (m, 3))
     if g.shape != (m, 3):
