@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ModelError
-from ..models.model import Dtmc, Mdp, Valuations
+from ..models.model import Dtmc, Valuations
 from .scenario import Scenario
-from .tables import D_LC_MAX, D_MAX, V_MAX, V_MIN, ControlTable, Tables
+from .tables import D_LC_MAX, V_MAX, V_MIN, ControlTable, Tables
 
 __all__ = ["build_human_dtmc", "HUMAN_VARIABLES", "ADAS_VARIABLES", "CRASH_MARGIN",
            "A_MIN", "A_MAX"]
