@@ -139,7 +139,7 @@ def _from_arrays(z, p, fix_deadlocks, tol) -> Model:
         raise FormatError(f"unknown model kind {kind!r}", path=p)
     n = int(z["n_states"])
     gs = z["group_starts"]
-    R = len(gs) - 1 if kind == "mdp" else n
+    R = int(gs[-1]) if kind == "mdp" and len(gs) else n
     indptr = z["indptr"]
     if len(indptr) != R + 1:
         raise FormatError(f"indptr has {len(indptr)} entries, expected {R + 1}", path=p)
