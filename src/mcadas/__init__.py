@@ -7,8 +7,12 @@ from .errors import (FormatError, McadasError, ModelError, NotConvergedError, Nu
                      PropertyError, PropertySyntaxError, UnknownNameError, UnsupportedError,
                      UserError)
 from .models import Dtmc, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
+from .engine import SolverEnv
+from .results import CheckResult
+from .api import check, check_all, example_path, load_model
 
-__all__ = ["Dtmc", "FormatError", "Mdp", "McadasError", "ModelBuilder", "ModelError",
+__all__ = ["CheckResult", "SolverEnv", "check", "check_all", "example_path", "load_model",
+           "Dtmc", "FormatError", "Mdp", "McadasError", "ModelBuilder", "ModelError",
            "NotConvergedError", "NumericalError", "PropertyError", "PropertySyntaxError",
            "RewardModel", "Scheduler", "StepScheduler", "UnknownNameError", "UnsupportedError",
            "UserError", "Valuations", "__version__"]

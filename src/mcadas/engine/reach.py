@@ -22,7 +22,8 @@ from .system import Bellman, System, make_system
 __all__ = ["until_probabilities", "reachability_probabilities", "next_probabilities",
            "bounded_until_probabilities", "reachability_rewards", "cumulative_rewards",
            "instantaneous_rewards", "total_rewards", "steady_state_probabilities",
-           "long_run_rewards", "row_rewards", "solve_system"]
+           "long_run_rewards", "row_rewards", "solve_system", "conditional_reachability",
+           "expected_terminal_values"]
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -621,3 +622,53 @@ def long_run_rewards(model, rewards, *, env=None) -> NumericResult:
     """Long-run average reward (R=? [S]) on a DTMC, per-row (= per-state) rewards."""
     (v, l, u), out = _long_run(model, np.asarray(rewards, float), env)
     return NumericResult(v, l, u, out.accuracy, f"bscc + {out.method}", out.iterations)
+
+
+# ----------------------------------------------------------------------------- conditional
+def expected_terminal_values(model, target, terminal, *, env=None) -> NumericResult:
+    """E[terminal(s_T)] where s_T is the first ``target`` state reached (0 if none), on a
+    DTMC.  ``terminal`` gives the value of each target state (in [0, 1])."""
+    env = resolve_env(env)
+    target = _mask(model, target, "target")
+    can = graph.back_reach(model, target)
+    maybe = can & ~target
+    known = np.where(target, terminal, 0.0)
+    system = make_system(model, maybe, known)
+    out = solve_system(system, None, env, kind="prob")
+    v, l, u = _clip01(*_assemble(model, maybe, known, out))
+    return NumericResult(v, l, u, out.accuracy, out.method, out.iterations, None, out.notes)
+
+
+def conditional_reachability(model, goal, condition, *, env=None) -> NumericResult:
+    """P(F goal | F condition) on a DTMC, without cancellation: three solves
+    (design/algorithms.md section 12).  NaN where P(F condition) = 0 (undefined)."""
+    if model.is_mdp:
+        raise UnsupportedError("conditional probabilities on MDPs are not supported yet")
+    goal = _mask(model, goal, "goal")
+    condition = _mask(model, condition, "condition")
+    ya = reachability_probabilities(model, goal, env=env)
+    yb = reachability_probabilities(model, condition, env=env)
+    term = np.where(goal & condition, 1.0, np.where(goal, yb.values, ya.values))
+    tl = np.where(goal & condition, 1.0, np.where(goal, yb.lower, ya.lower))
+    tu = np.where(goal & condition, 1.0, np.where(goal, yb.upper, ya.upper))
+    both = expected_terminal_values(model, goal | condition, term, env=env)
+    acc = both.accuracy
+    if not np.array_equal(tl, tu):
+        lo = expected_terminal_values(model, goal | condition, tl, env=env).lower
+        hi = expected_terminal_values(model, goal | condition, tu, env=env).upper
+        acc = "bounded" if acc == "exact" else acc
+    else:
+        lo, hi = both.lower, both.upper
+    from .env import weakest
+    acc = weakest(acc, ya.accuracy, yb.accuracy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(yb.values > 0, both.values / yb.values, np.nan)
+        l = np.where(yb.values > 0, lo / np.maximum(yb.upper, 1e-300), np.nan)
+        u = np.where(yb.values > 0, hi / np.maximum(yb.lower, 1e-300), np.nan)
+    v = np.clip(v, 0, 1)
+    l = np.clip(l, 0, 1)
+    u = np.clip(u, 0, 1)
+    notes = () if (yb.values[model.initial_states] > 0).all() else (
+        "the condition has probability 0 in an initial state: the value is undefined (nan)",)
+    return NumericResult(v, l, u, acc, "conditional (" + both.method + ")",
+                         ya.iterations + yb.iterations + both.iterations, None, notes)

@@ -1,0 +1,84 @@
+"""The facade: ``load_model(path)`` and ``check(model_or_path, "Pmin=? [F crash]")``.
+
+>>> import mcadas
+>>> die = mcadas.load_model(mcadas.example_path("die"))
+>>> r = mcadas.check(die, 'P=? [F "six"]')
+>>> round(r.value, 12), r.accuracy
+(0.166666666667, 'exact')
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .engine.env import SolverEnv, resolve_env
+from .errors import UserError
+from .models.io import example_path, load_model
+from .pctl import ast as A
+from .pctl.checker import Checker
+from .pctl.parser import parse_properties, parse_property
+from .results import CheckResult
+
+__all__ = ["check", "check_all", "load_model", "example_path"]
+
+
+def _model(model_or_path):
+    if isinstance(model_or_path, (str, os.PathLike, Path)):
+        return load_model(model_or_path)
+    return model_or_path
+
+
+def _env(env, method, precision, relative):
+    env = resolve_env(env)
+    changes = {}
+    if method is not None:
+        changes["method"] = method
+    if precision is not None:
+        changes["precision"] = precision
+    if relative is not None:
+        changes["relative"] = relative
+    return env.with_(**changes) if changes else env
+
+
+def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv | None = None,
+          method: str | None = None, precision: float | None = None,
+          relative: bool | None = None, scheduler: bool = False) -> CheckResult:
+    """Check one property on a model (or a model file).
+
+    Parameters
+    ----------
+    model_or_path : Dtmc, Mdp, str or Path
+    prop : str or mcadas.pctl.ast.Expr
+        PRISM/Storm syntax, e.g. ``'Pmin=? [F crash]'`` or ``'P=? [F x=500 & t<21]'``.
+    constants : dict, optional
+        Values of constants used in the property (``{"length": 500}``).
+    env : SolverEnv, optional
+        Solver settings; ``method``/``precision``/``relative`` override single fields.
+    scheduler : bool
+        Also return an optimal scheduler (MDPs) in ``result.scheduler``.
+
+    Returns
+    -------
+    CheckResult
+    """
+    model = _model(model_or_path)
+    node = parse_property(prop) if isinstance(prop, str) else prop
+    text = str(node)
+    if constants:
+        node = A.substitute(node, constants)
+    return Checker(model, constants=constants, env=_env(env, method, precision, relative),
+                   scheduler=scheduler).check(node, text)
+
+
+def check_all(model_or_path, properties, *, constants: dict | None = None, **kw
+              ) -> list[CheckResult]:
+    """Check every property of a property file's text (or a list of property strings)."""
+    model = _model(model_or_path)
+    if isinstance(properties, str):
+        pf = parse_properties(properties, constants=constants)
+        props = [p.node for p in pf.properties]
+        constants = {**pf.constant_values(constants)}
+    else:
+        props = list(properties)
+    return [check(model, p, constants=constants, **kw) for p in props]

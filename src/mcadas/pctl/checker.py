@@ -1,0 +1,385 @@
+"""The PCTL model checker: walks the AST, turns state formulas into masks (via
+:func:`mcadas.pctl.expr.evaluate`) and path formulas into calls of the formula-free engine.
+
+Semantics follow PRISM/Storm: on an MDP a bound without min/max is universal
+(``P>=p`` compares Pmin, ``P<=p`` compares Pmax); ``P=?`` needs ``Pmin``/``Pmax``; with
+several initial states a numeric query reports the range and a boolean one holds if it holds
+in all of them.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import singledispatch
+
+import numpy as np
+
+from .. import engine
+from ..engine.env import NumericResult, SolverEnv, resolve_env, weakest
+from ..errors import PropertyError, UnsupportedError
+from ..results import CheckResult
+from . import ast as A
+from .expr import evaluate, evaluate_constant
+
+__all__ = ["check_property", "Checker"]
+
+
+class _Values:
+    """Per-state values of a sub-formula with their bounds and provenance."""
+
+    __slots__ = ("values", "lower", "upper", "accuracy", "method", "iterations", "scheduler",
+                 "notes")
+
+    def __init__(self, values, lower=None, upper=None, accuracy="exact", method="graph",
+                 iterations=0, scheduler=None, notes=()):
+        self.values = values
+        self.lower = values if lower is None else lower
+        self.upper = values if upper is None else upper
+        self.accuracy, self.method, self.iterations = accuracy, method, iterations
+        self.scheduler, self.notes = scheduler, tuple(notes)
+
+    @classmethod
+    def of(cls, r: NumericResult):
+        return cls(r.values, r.lower, r.upper, r.accuracy, r.method, r.iterations,
+                   r.scheduler, r.notes)
+
+
+class Checker:
+    """Checks properties on one model.  ``constants`` resolve identifiers that are neither
+    variables nor labels; ``env`` holds solver settings."""
+
+    def __init__(self, model, *, constants=None, env: SolverEnv | None = None,
+                 scheduler: bool = False):
+        self.model = model
+        self.constants = dict(constants or {})
+        self.env = resolve_env(env)
+        self.want_scheduler = scheduler
+        self._provenance: list[_Values] = []
+
+    # -------------------------------------------------------------- public entry
+    def check(self, node: A.Expr, text: str | None = None) -> CheckResult:
+        t0 = time.perf_counter()
+        self._provenance = []
+        model = self.model
+        init = model.initial_states
+        if isinstance(node, A.Filter):
+            vals = self._values(node.prop, top=True)
+            value = self._filter(node, vals.values)
+            per_state = vals
+        else:
+            per_state = self._values(node, top=True)
+            v = per_state.values
+            if v.dtype == np.bool_:
+                value = bool(v[init].all())
+            else:
+                iv = v[init]
+                value = float(iv[0]) if iv.size == 1 else (float(iv.min()), float(iv.max()))
+        prov = self._provenance or [per_state]
+        acc = weakest(*(p.accuracy for p in prov)) if prov else "exact"
+        method = "+".join(dict.fromkeys(p.method for p in prov))
+        iters = sum(p.iterations for p in prov)
+        notes = tuple(n for p in prov for n in p.notes)
+        sched = per_state.scheduler if self.want_scheduler else None
+        is_bool = per_state.values.dtype == np.bool_
+        return CheckResult(
+            property=text if text is not None else str(node), values=per_state.values,
+            value=value, lower=None if is_bool else per_state.lower,
+            upper=None if is_bool else per_state.upper, accuracy=acc, method=method,
+            iterations=iters, time_s=time.perf_counter() - t0, states=model.n_states,
+            initial_states=init, scheduler=sched, notes=notes)
+
+    # -------------------------------------------------------------- dispatch
+    def _values(self, node: A.Expr, top: bool = False) -> _Values:
+        if isinstance(node, (A.ProbOp, A.RewardOp, A.SteadyOp)):
+            out = _operator(node, self)
+            self._provenance.append(out)
+            return out
+        if isinstance(node, A.Multi):
+            raise UnsupportedError("multi-objective queries (multi(...)) are not supported "
+                                   "yet")
+        if isinstance(node, A.Filter):
+            if not top:
+                raise UnsupportedError("filter(...) is supported only at the top of a "
+                                       "property")
+        mask = self._mask(node, allow_numeric=top)
+        return _Values(mask)
+
+    def _nested(self, node: A.Expr) -> np.ndarray:
+        if isinstance(node, A.Filter):
+            raise UnsupportedError("filter(...) inside a formula is not supported")
+        return self._values(node).values
+
+    def _mask(self, node: A.Expr, allow_numeric: bool = False) -> np.ndarray:
+        v = evaluate(node, self.model, self.constants, nested=self._nested)
+        if v.dtype != np.bool_ and not allow_numeric:
+            raise PropertyError(f"'{node}' is not a state formula (it has numeric values); "
+                                f"expected a condition such as x=500")
+        return v
+
+    def constant(self, node: A.Expr):
+        return evaluate_constant(node, self.constants)
+
+    # -------------------------------------------------------------- filters
+    def _filter(self, node: A.Filter, values: np.ndarray):
+        states = (np.ones(self.model.n_states, bool) if node.states is None
+                  else self._mask(node.states))
+        if not states.any():
+            raise PropertyError(f"filter states '{node.states}' are empty")
+        v = values[states]
+        idx = np.flatnonzero(states)
+        op = node.op
+        is_bool = values.dtype == np.bool_
+        if op in ("forall", "exists") and not is_bool:
+            raise PropertyError(f"filter({op}, ...) needs a boolean property")
+        if op in ("min", "max", "sum", "avg", "argmin", "argmax", "range") and is_bool:
+            raise PropertyError(f"filter({op}, ...) needs a numeric property")
+        if op == "min":
+            return float(v.min())
+        if op == "max":
+            return float(v.max())
+        if op == "sum":
+            return float(v.sum())
+        if op == "avg":
+            return float(v.mean())
+        if op == "count":
+            return int(np.count_nonzero(v))
+        if op == "forall":
+            return bool(v.all())
+        if op == "exists":
+            return bool(v.any())
+        if op == "first":
+            x = v[0]
+            return bool(x) if is_bool else float(x)
+        if op == "range":
+            return (float(v.min()), float(v.max()))
+        if op in ("argmin", "argmax"):
+            t = v.min() if op == "argmin" else v.max()
+            return [int(i) for i in idx[v == t]]
+        if op == "state":
+            if idx.size != 1:
+                raise PropertyError(f"filter(state, ...) needs exactly one state, got "
+                                    f"{idx.size}")
+            x = v[0]
+            return bool(x) if is_bool else float(x)
+        if op in ("print", "printall"):
+            sel = idx if op == "printall" or is_bool is False else idx[v]
+            return {int(i): (bool(values[i]) if is_bool else float(values[i])) for i in sel}
+        raise UnsupportedError(f"filter operator {op!r} is not supported")  # pragma: no cover
+
+
+# ------------------------------------------------------------------ operator handlers
+def _opt_for(node, model):
+    """min/max for the engine; universal quantification for bounds without min/max."""
+    if not model.is_mdp:
+        return None
+    if node.opt is not None:
+        return node.opt
+    if node.bound is None:
+        kind = "R" if isinstance(node, A.RewardOp) else "P"
+        raise UnsupportedError(f"{kind}=? on an MDP needs {kind}min=? or {kind}max=?: the value "
+                               f"depends on the scheduler")
+    # PRISM: P>=p / P>p must hold for all schedulers -> compare the minimum
+    return "min" if node.bound.op in (">", ">=") else "max"
+
+
+def _compare(vals: _Values, bound: A.Bound, checker: Checker) -> _Values:
+    p = checker.constant(bound.value)
+    if isinstance(p, bool):
+        raise PropertyError(f"bound {bound} must be a number")
+    op = bound.op
+    cmp = {"<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal}[op]
+    res = cmp(vals.values, p)
+    sure_true = cmp(vals.lower, p) & cmp(vals.upper, p)
+    sure_false = ~cmp(vals.lower, p) & ~cmp(vals.upper, p)
+    notes = vals.notes
+    if not (sure_true | sure_false).all():
+        k = int(np.count_nonzero(~(sure_true | sure_false)))
+        notes = notes + (f"{k} state(s) have values within numerical error of the bound {p}",)
+    return _Values(res, accuracy=vals.accuracy, method=vals.method,
+                   iterations=vals.iterations, scheduler=vals.scheduler, notes=notes)
+
+
+@singledispatch
+def _operator(node, checker: Checker) -> _Values:  # pragma: no cover - dispatch table
+    raise UnsupportedError(f"cannot check {type(node).__name__}")
+
+
+@_operator.register
+def _(node: A.ProbOp, checker: Checker) -> _Values:
+    model = checker.model
+    opt = _opt_for(node, model)
+    vals = _path_probabilities(node.path, opt, checker)
+    if node.bound is not None:
+        return _compare(vals, node.bound, checker)
+    return vals
+
+
+@_operator.register
+def _(node: A.SteadyOp, checker: Checker) -> _Values:
+    model = checker.model
+    if model.is_mdp:
+        raise UnsupportedError("S (steady-state) properties are supported on DTMCs only")
+    phi = checker._mask(node.formula)
+    vals = _Values.of(engine.steady_state_probabilities(model, phi, env=checker.env))
+    return _compare(vals, node.bound, checker) if node.bound is not None else vals
+
+
+@_operator.register
+def _(node: A.RewardOp, checker: Checker) -> _Values:
+    model = checker.model
+    opt = _opt_for(node, model)
+    env = checker.env
+    sched = checker.want_scheduler and model.is_mdp
+    path = node.path
+    if node.steps:
+        rew = np.ones(model.n_choices)
+        state_rew = np.ones(model.n_states)
+    else:
+        name = _reward_name(node.reward, model)
+        rew = engine.row_rewards(model, name)
+        state_rew = None if name is None else model.rewards[name].state
+        if name is None and model.rewards:
+            key = "" if "" in model.rewards else next(iter(model.rewards))
+            state_rew = model.rewards[key].state
+    if isinstance(path, A.Eventually):
+        if path.bound is not None:
+            raise UnsupportedError("step-bounded reachability rewards (R [F<=k ...]) are "
+                                   "not supported; use C<=k")
+        target = checker._mask(path.operand)
+        r = engine.reachability_rewards(model, rew, target, opt=opt, env=env, scheduler=sched)
+    elif isinstance(path, A.Cumulative):
+        if path.bound is None:
+            r = engine.total_rewards(model, rew, opt=opt, env=env, scheduler=sched)
+        else:
+            k = _steps(checker.constant(path.bound), "C<=")
+            r = engine.cumulative_rewards(model, rew, k, opt=opt, scheduler=sched)
+    elif isinstance(path, A.Instantaneous):
+        if state_rew is None:
+            raise UnsupportedError("R [I=k] needs state rewards; the reward structure has "
+                                   "only action rewards")
+        k = _steps(checker.constant(path.time), "I=")
+        r = engine.instantaneous_rewards(model, state_rew, k, opt=opt, scheduler=sched)
+    elif isinstance(path, A.LongRun):
+        if model.is_mdp:
+            raise UnsupportedError("R [S] (long-run reward) is supported on DTMCs only")
+        r = engine.long_run_rewards(model, rew, env=env)
+    else:
+        raise UnsupportedError(f"'{path}' is not a reward formula (use F phi, C<=k, C, I=k "
+                               f"or S)")
+    vals = _Values.of(r)
+    return _compare(vals, node.bound, checker) if node.bound is not None else vals
+
+
+def _reward_name(reward, model):
+    if reward is None:
+        return None
+    if isinstance(reward, int):
+        names = list(model.rewards)
+        if not 1 <= reward <= len(names):
+            raise PropertyError(f"reward structure index {reward} out of range: the model has "
+                                f"{len(names)}")
+        return names[reward - 1]
+    return reward
+
+
+def _steps(k, what) -> int:
+    if isinstance(k, bool) or int(k) != k or k < 0:
+        raise PropertyError(f"step bound {what}{k} must be a non-negative integer")
+    return int(k)
+
+
+def _step_window(bound: A.StepBound | None, checker):
+    """(lower_steps, k) for engine.bounded_until_probabilities, or None if unbounded."""
+    if bound is None:
+        return None
+    lo = None if bound.lower is None else _steps(checker.constant(bound.lower), ">=")
+    hi = None if bound.upper is None else _steps(checker.constant(bound.upper), "<=")
+    if lo is not None and bound.lower_strict:
+        lo += 1
+    if hi is not None and bound.upper_strict:
+        if hi == 0:
+            return (0, -1)  # <0: empty window, nothing can hold
+        hi -= 1
+    lo = lo or 0
+    if hi is None:
+        return (lo, None)
+    if hi < lo:
+        return (0, -1)
+    return (lo, hi - lo)
+
+
+def _until(left, right, bound, opt, checker) -> _Values:
+    model = checker.model
+    env = checker.env
+    sched = checker.want_scheduler and model.is_mdp
+    window = _step_window(bound, checker)
+    if window is None:
+        return _Values.of(engine.until_probabilities(model, left, right, opt=opt, env=env,
+                                                     scheduler=sched))
+    lo, k = window
+    if k is not None and k < 0:
+        z = np.zeros(model.n_states)
+        return _Values(z, method="bounded")
+    return _Values.of(engine.bounded_until_probabilities(
+        model, left, right, k, opt=opt, lower_steps=lo, env=env, scheduler=sched))
+
+
+def _dual(vals: _Values) -> _Values:
+    return _Values(1.0 - vals.values, 1.0 - vals.upper, 1.0 - vals.lower, vals.accuracy,
+                   vals.method, vals.iterations, vals.scheduler, vals.notes)
+
+
+def _flip(opt):
+    return None if opt is None else ("max" if opt == "min" else "min")
+
+
+def _path_probabilities(path, opt, checker: Checker) -> _Values:
+    model = checker.model
+    true = np.ones(model.n_states, bool)
+    if isinstance(path, A.Next):
+        psi = checker._mask(path.operand)
+        return _Values.of(engine.next_probabilities(
+            model, psi, opt=opt, scheduler=checker.want_scheduler and model.is_mdp))
+    if isinstance(path, A.Eventually):
+        return _until(true, checker._mask(path.operand), path.bound, opt, checker)
+    if isinstance(path, A.Until):
+        return _until(checker._mask(path.left), checker._mask(path.right), path.bound, opt,
+                      checker)
+    if isinstance(path, A.Globally):
+        # G phi = !(F !phi): opposite optimisation, bounds swap
+        phi = checker._mask(path.operand)
+        return _dual(_until(true, ~phi, path.bound, _flip(opt), checker))
+    if isinstance(path, A.WeakUntil):
+        # a W b = !((a & !b) U (!a & !b))
+        a, b = checker._mask(path.left), checker._mask(path.right)
+        return _dual(_until(a & ~b, ~a & ~b, path.bound, _flip(opt), checker))
+    if isinstance(path, A.Release):
+        # a R b = !(!a U !b)
+        a, b = checker._mask(path.left), checker._mask(path.right)
+        return _dual(_until(~a, ~b, path.bound, _flip(opt), checker))
+    if isinstance(path, A.Conditional):
+        return _conditional(path, opt, checker)
+    raise UnsupportedError(f"'{path}' is not a probability path formula")
+
+
+def _conditional(path: A.Conditional, opt, checker: Checker) -> _Values:
+    """P(goal | cond) for unbounded reachability goal and condition on a DTMC."""
+    model = checker.model
+    if model.is_mdp:
+        raise UnsupportedError("conditional probabilities (P [... || ...]) on MDPs are not "
+                               "supported yet")
+    g, c = path.path, path.condition
+    if not (isinstance(g, A.Eventually) and isinstance(c, A.Eventually)
+            and g.bound is None and c.bound is None):
+        raise UnsupportedError("conditional probabilities are supported for F a || F b "
+                               "(unbounded reachability) only")
+    a = checker._mask(g.operand)
+    b = checker._mask(c.operand)
+    r = engine.conditional_reachability(model, a, b, env=checker.env)
+    return _Values.of(r)
+
+
+def check_property(model, node: A.Expr, *, text=None, constants=None, env=None,
+                   scheduler=False) -> CheckResult:
+    """Check one parsed property on a model."""
+    return Checker(model, constants=constants, env=env, scheduler=scheduler).check(node, text)
