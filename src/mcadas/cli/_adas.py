@@ -1,5 +1,20 @@
-"""Subcommands (placeholder until implemented)."""
+"""``mcadas adas ...``: the driver-assistance toolkit on the command line.
+
+The subcommands live in two modules: ``_adas_models`` (build, verify, synthesize, simulate
+and the paper's case study when no subcommand is given) and ``_adas_sweep`` (sweep, plot,
+evaluate).
+"""
+
+from __future__ import annotations
 
 
 def register(sub) -> None:
-    pass
+    from . import _adas_models, _adas_sweep
+
+    p = sub.add_parser("adas", help="driver assistance: build, verify, synthesize, simulate, "
+                                    "sweep", description="Correct-by-construction ADAS on an "
+                       "ACT-R driver model. Without a subcommand: the paper's Case Study 1.")
+    adas_sub = p.add_subparsers(dest="adas_command", metavar="SUBCOMMAND",
+                                parser_class=type(p))
+    _adas_models.register(p, adas_sub)
+    _adas_sweep.register(p, adas_sub)

@@ -1,5 +1,125 @@
-"""Subcommands (placeholder until implemented)."""
+"""``mcadas check MODEL PROPERTY ...``: model checking from the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from ..errors import NumericalError, UserError
+from ._models import _add_overrides, _load
 
 
 def register(sub) -> None:
-    pass
+    p = sub.add_parser(
+        "check", help="check PCTL properties on a model file",
+        description="Check PRISM/Storm-syntax properties (P, R, S, T operators, filters) on a "
+                    "model file (.npz, .tra, .drn). Results carry their accuracy: exact, "
+                    "bounded [lower, upper], or estimated.")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("properties", metavar="PROPERTY", nargs="*",
+                   help="properties, e.g. 'Pmin=? [F crash]'")
+    p.add_argument("--props", metavar="FILE", action="append", default=[],
+                   help="property file (PRISM/Storm syntax); repeatable")
+    p.add_argument("--const", metavar="NAME=VALUE[,NAME=VALUE]", action="append",
+                   default=[], help="values of constants, e.g. --const T=21,length=500")
+    p.add_argument("--method", default="auto",
+                   choices=["auto", "acyclic", "topological", "linear", "interval", "value",
+                            "policy", "elimination"],
+                   help="solution method (default auto: sound)")
+    p.add_argument("--precision", type=float, default=1e-6,
+                   help="required gap between lower and upper bound (default 1e-6)")
+    p.add_argument("--absolute", action="store_true",
+                   help="precision is absolute (default: relative, as PRISM and Storm)")
+    p.add_argument("--max-iterations", type=int, default=None)
+    p.add_argument("--scheduler", metavar="OUT.json",
+                   help="write the optimal scheduler(s) of MDP properties to a JSON file")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object per property on its own line")
+    _add_overrides(p)
+    p.set_defaults(func=cmd_check)
+
+
+def _collect(args):
+    """[(label, text_or_node, constants)] in order, or raise for unreadable files."""
+    from ..pctl import parse_constants, parse_properties
+
+    consts = parse_constants(*args.const) if args.const else {}
+    items = [(t, t, None) for t in args.properties]
+    for f in args.props:
+        path = Path(f)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as e:
+            raise UserError(f"{f}: cannot read property file ({e.strerror})") from None
+        pf = parse_properties(text, source=str(path))
+        values = pf.constant_values(consts)
+        pf = pf.substitute(consts)
+        for prop in pf:
+            items.append((str(prop), prop.node, values))
+    if not items:
+        raise UserError("no property given: pass PROPERTY arguments or --props FILE")
+    return items, consts
+
+
+def cmd_check(args) -> int:
+    from .. import api
+    from ..engine.env import SolverEnv
+    from ..pctl import parse_property
+
+    items, consts = _collect(args)
+    env = SolverEnv(method=args.method, precision=args.precision,
+                    relative=not args.absolute,
+                    **({"max_iterations": args.max_iterations} if args.max_iterations else {}))
+    model = _load(args.model, args)
+    status = 0
+    schedulers = []
+    for label, prop, values in items:
+        try:
+            node = parse_property(prop, source=f"property {label!r}") if isinstance(prop, str) \
+                else prop
+            r = api.check(model, node, constants=values if values is not None else consts,
+                          env=env, scheduler=bool(args.scheduler))
+            if isinstance(prop, str):  # report the property as the user wrote it
+                r = dataclasses.replace(r, property=label)
+        except (UserError, NumericalError) as e:
+            status = 2 if isinstance(e, UserError) else 1
+            if args.json:
+                print(json.dumps({"property": label, "error": str(e)}))
+            else:
+                print(f"{label}: error: {e}", file=sys.stderr)
+            continue
+        if args.json:
+            print(json.dumps(r.to_json()), flush=True)
+        else:
+            print(f"{r.property}: {r.summary()}", flush=True)
+            for n in r.notes:
+                print(f"  note: {n}")
+        if args.scheduler and r.scheduler is not None:
+            entry = {"property": r.property, **r.scheduler.to_json()}
+            if model.action_labels is not None and entry.get("kind") == "memoryless":
+                rows = model.group_starts[:-1] + r.scheduler.choices
+                entry["actions"] = [None if a is None else str(a)
+                                    for a in model.action_labels[rows]]
+            schedulers.append(entry)
+    if args.scheduler:
+        if not model.is_mdp:
+            print("note: the model is a DTMC; no scheduler to write", file=sys.stderr)
+        else:
+            _write_atomic(Path(args.scheduler), json.dumps(schedulers))
+    return status
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
