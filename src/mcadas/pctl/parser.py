@@ -68,8 +68,8 @@ def _opt_of(kw: Token, extra) -> str | None:
     opt = "min" if low.endswith("min") else "max" if low.endswith("max") else None
     if extra is not None:
         if opt is not None:
-            raise _Invalid(f"'{kw}' already says {opt}; write {kw}=? or "
-                           f"{kw.rstrip('minax') or kw}{extra}=?", kw)
+            raise _Invalid(f"'{kw}' already says {opt}; write {kw}=? without a second "
+                           f"'{extra}'", kw)
         opt = str(extra)
     return opt
 
@@ -90,6 +90,9 @@ class _Build(Transformer):
     def named_property(self, meta, name, node):
         return ("property", None if name is None else _strip(name), node,
                 getattr(meta, "line", None))
+
+    def const_type(self, tok):
+        return tok
 
     def const_decl(self, typ, name, value):
         return ("const", str(name), A.ConstDecl(str(typ) if typ else "int", value), name)
@@ -364,12 +367,20 @@ def _line_of(text: str, line: int) -> str:
     return lines[line - 1] if 0 < line <= len(lines) else ""
 
 
-def _hint(text: str, pos: int, tok: str) -> str | None:
+def _hint(text: str, pos: int, tok: str, expected: set[str]) -> str | None:
     """A friendly explanation of a common mistake at character offset ``pos``."""
     before = text[:pos].rstrip()
     after = text[pos:]
+    if re.search(r"\b(P|R|S|Pmin|Pmax|Rmin|Rmax)\s*=$", before) and after.startswith("="):
+        return "write P=? for a query"
     if after.startswith("=") and before.endswith("="):
         return "use = for equality (== is not PRISM syntax)"
+    if re.match(r"(C\s*<=|C\s*\]|I\s*=)", after) and re.search(r"\bP\w*\s*[^\[]*\[\s*$", before):
+        return "C, C<=k and I=k are reward path formulas: use them inside R=? [...]"
+    if after.startswith("]") and expected == {"RPAR"}:
+        return "missing ')'"
+    if after.startswith("^") and re.search(r"\b[FGU]$", before):
+        return "reward-bounded path formulas (F^{...}) are not supported"
     if after.startswith("&") and before.endswith("&"):
         return "use & for 'and' (&& is not PRISM syntax)"
     if after.startswith("||") or (after.startswith("|") and before.endswith("|")):
@@ -392,6 +403,8 @@ def _hint(text: str, pos: int, tok: str) -> str | None:
         square = text.count("[") - text.count("]")
         if square > 0:
             return "missing ']'"
+        if "LSQB" in expected:
+            return "missing the path formula in square brackets, e.g. P>=0.5 [F \"goal\"]"
         if opened > 0:
             return "missing ')'"
     if after.startswith(")") and text[:pos].count("(") <= text[:pos].count(")"):
@@ -439,7 +452,7 @@ def _syntax_error(text: str, e: UnexpectedInput, where: str) -> PropertySyntaxEr
         msg = f"unexpected {offending}"
     if exp_txt:
         msg += f" (expected {exp_txt})"
-    hint = _hint(text, pos, tokname)
+    hint = _hint(text, pos, tokname, expected)
     if hint:
         msg += f"; {hint}"
     loc = f"{where}, " + (f"line {line}, " if text.strip().count("\n") else "") + f"column {col}"
@@ -517,6 +530,9 @@ def parse_property(text: str, *, source: str = "property") -> A.Expr:
     >>> parse_property('P=? [F "goal"]').path
     Eventually(operand=Label(name='goal'), bound=None)
     """
+    if isinstance(text, str) and not _strip_comments(text).strip(" \t\r\n;"):
+        raise PropertySyntaxError(f"{source}: empty property", line=1, column=1, text="",
+                                  source=text)
     _name, node = _run(text, "single", source)
     return node
 
@@ -578,7 +594,8 @@ def parse_properties(text: str, *, constants: dict | None = None,
             line = tok if isinstance(tok, int) else _first_line_of(node, lines, props)
             if name is not None and any(p.name == name for p in props):
                 dup("property", name, tok)
-            props.append(A.NamedProperty(name, node, _line_of(text, line).strip(), line))
+            props.append(A.NamedProperty(name, node, _line_of(text, line).strip(), line,
+                                         _comment_above(lines, line)))
         elif kind == "const":
             if name in consts:
                 dup("constant", name, tok)
@@ -595,6 +612,20 @@ def parse_properties(text: str, *, constants: dict | None = None,
     if constants:
         pf = pf.substitute(constants, labels=False)
     return pf
+
+
+def _comment_above(lines: list[str], line: int) -> str:
+    """The block of ``//`` lines directly above 1-based ``line``, without the slashes."""
+    out = []
+    i = line - 2
+    while i >= 0 and lines[i].strip().startswith("//"):
+        out.append(lines[i].strip()[2:].strip())
+        i -= 1
+    return "\n".join(reversed(out))
+
+
+def _strip_comments(text: str) -> str:
+    return re.sub(r"//[^\n]*|/\*.*?\*/", "", text, flags=re.S)
 
 
 def _first_line_of(node, lines, props) -> int:

@@ -1,0 +1,526 @@
+"""Tests of the property parser and printer (mcadas.pctl.parser / mcadas.pctl.ast)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from mcadas.errors import PropertyError, PropertySyntaxError, UnsupportedError
+from mcadas.pctl import ast as A
+from mcadas.pctl import parse_constants, parse_properties, parse_property
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+REF_PROPS = SHARED / "reference" / "cbc_adas" / "properties"
+QVBS = SHARED / "qvbs-src"
+
+a, b, x, t = A.Ident("a"), A.Ident("b"), A.Ident("x"), A.Ident("t")
+
+
+def I(v):  # noqa: E743 - short helper
+    return A.IntLiteral(v)
+
+
+def binop(op, left, right):
+    return A.BinOp(op, left, right)
+
+
+# ----------------------------------------------------------------------------- structure
+def test_probability_queries():
+    assert parse_property('P=? [F "goal"]') == A.ProbOp(A.Eventually(A.Label("goal")))
+    assert parse_property("Pmin=? [F crash]") == A.ProbOp(A.Eventually(A.Ident("crash")), "min")
+    assert parse_property("Pmax=?[G a]") == A.ProbOp(A.Globally(a), "max")
+    # PRISM also allows "P min=?" and spaces around "=?"
+    assert parse_property("P min=? [F a]") == parse_property("Pmin=? [F a]")
+    assert parse_property("P = ? [F a]") == parse_property("P=? [F a]")
+
+
+def test_bounded_probability_operators():
+    n = parse_property("P>=0.9 [F a]")
+    assert n == A.ProbOp(A.Eventually(a), None, A.Bound(">=", A.RealLiteral(0.9)))
+    n = parse_property("Pmax<=0.1[G !a]")
+    assert n == A.ProbOp(A.Globally(A.Not(a)), "max", A.Bound("<=", A.RealLiteral(0.1)))
+    assert parse_property("P<p [X a]").bound == A.Bound("<", A.Ident("p"))
+
+
+def test_temporal_binds_weaker_than_boolean_operators():
+    # PRISM: F x=500 & t<21 is F((x=500) & (t<21))
+    n = parse_property("Pmax=? [ F x=500 & t<21 ]")
+    assert n.path == A.Eventually(binop("&", binop("=", x, I(500)), binop("<", t, I(21))))
+    n = parse_property("P=? [ F crashed | (x=length) | (t=max_time)]")
+    assert isinstance(n.path, A.Eventually)
+    assert n.path.operand == binop("|", binop("|", A.Ident("crashed"),
+                                                 binop("=", x, A.Ident("length"))),
+                                   binop("=", t, A.Ident("max_time")))
+    # the SPEC's multi-objective query: F applies to the conjunction
+    n = parse_property("Pmax=? [F (x=500) & (t<T_min)]")
+    assert n.path == A.Eventually(binop("&", binop("=", x, I(500)),
+                                        binop("<", t, A.Ident("T_min"))))
+
+
+def test_boolean_and_arithmetic_precedence():
+    e = parse_property("a | b & !c => d <=> e")
+    c, d, e_ = A.Ident("c"), A.Ident("d"), A.Ident("e")
+    assert e == binop("=>", binop("|", a, binop("&", b, A.Not(c))), binop("<=>", d, e_))
+    assert parse_property("1 + 2 * 3 - -x") == binop(
+        "-", binop("+", I(1), binop("*", I(2), I(3))), A.Neg(x))
+    # = and != bind weaker than < (PRISM), ! binds weaker than comparisons
+    assert parse_property("!x = 1") == A.Not(binop("=", x, I(1)))
+    assert parse_property("a = x < 3") == binop("=", a, binop("<", x, I(3)))
+    # PRISM's parser builds => left-associatively
+    assert parse_property("a => b => c") == binop("=>", binop("=>", a, b), c)
+    assert parse_property("x > 3 ? 1 : 2.5") == A.Ite(binop(">", x, I(3)), I(1),
+                                                      A.RealLiteral(2.5))
+
+
+def test_step_bounds():
+    p = parse_property
+    assert p("P=? [F<=10 a]").path.bound == A.StepBound(upper=I(10))
+    assert p("P=? [F<10 a]").path.bound == A.StepBound(upper=I(10), upper_strict=True)
+    assert p("P=? [F>=3 a]").path.bound == A.StepBound(lower=I(3))
+    assert p("P=? [G>3 a]").path.bound == A.StepBound(lower=I(3), lower_strict=True)
+    assert p("P=? [F[2,6] a]").path.bound == A.StepBound(lower=I(2), upper=I(6))
+    assert p("P=? [a U=4 b]").path == A.Until(a, b, A.StepBound(I(4), I(4)))
+    assert p("P=? [a U<=k b]").path == A.Until(a, b, A.StepBound(upper=A.Ident("k")))
+    # PRISM's "F<=T (b)": T is the bound, (b) the operand
+    assert p("P=? [F<=T (b)]").path == A.Eventually(b, A.StepBound(upper=A.Ident("T")))
+    assert p("P=? [F<=T-1 a]").path.bound == A.StepBound(upper=binop("-", A.Ident("T"), I(1)))
+
+
+def test_until_family_and_next():
+    assert parse_property("P=? [a U b]").path == A.Until(a, b)
+    assert parse_property("P=? [a W b]").path == A.WeakUntil(a, b)
+    assert parse_property("P=? [a R b]").path == A.Release(a, b)
+    assert parse_property("P=? [X a]").path == A.Next(a)
+    assert parse_property('P=? [!"a" U<=3 x>2]').path == A.Until(
+        A.Not(A.Label("a")), binop(">", x, I(2)), A.StepBound(upper=I(3)))
+
+
+def test_reward_operators():
+    p = parse_property
+    assert p("Rmin=? [C]") == A.RewardOp(A.Cumulative(None), None, "min")
+    assert p('R{"time"}min=? [F "goal"]') == A.RewardOp(A.Eventually(A.Label("goal")), "time",
+                                                        "min")
+    assert p("R{2}=? [C<=5]") == A.RewardOp(A.Cumulative(I(5)), 2)
+    assert p("R=? [I=k]") == A.RewardOp(A.Instantaneous(A.Ident("k")))
+    assert p("R=? [S]") == A.RewardOp(A.LongRun())
+    assert p("R<=3.5 [F a]") == A.RewardOp(A.Eventually(a), None, None,
+                                           A.Bound("<=", A.RealLiteral(3.5)))
+    assert p("Rmax=? [LRA]") == A.RewardOp(A.LongRun(), None, "max")
+
+
+def test_expected_time_operator_is_a_unit_reward():
+    assert parse_property("T=? [F a]") == A.RewardOp(A.Eventually(a), steps=True)
+    assert parse_property("Tmin=? [F a]") == A.RewardOp(A.Eventually(a), opt="min", steps=True)
+    # T stays usable as a constant name
+    assert parse_property("P=? [F<=T a]").path.bound == A.StepBound(upper=A.Ident("T"))
+    assert parse_property("T < 3") == binop("<", A.Ident("T"), I(3))
+    with pytest.raises(PropertySyntaxError, match="unbounded F"):
+        parse_property("T=? [G a]")
+
+
+def test_steady_state_filter_multi_conditional():
+    assert parse_property("S=? [x>2]") == A.SteadyOp(binop(">", x, I(2)))
+    assert parse_property("S>=0.5 [a]") == A.SteadyOp(a, None, A.Bound(">=", A.RealLiteral(0.5)))
+    f = parse_property('filter(max, P=? [F a], "init")')
+    assert f == A.Filter("max", A.ProbOp(A.Eventually(a)), A.Label("init"))
+    assert parse_property("filter(+, P=? [F a])") == A.Filter("sum", A.ProbOp(A.Eventually(a)))
+    assert parse_property("filter(forall, P>=1 [F a], x=0)").op == "forall"
+    # inline PRISM filters
+    assert parse_property('P=? [F a {"init"}{max}]') == f
+    assert parse_property('P=? [F a {"init"}{min}{max}]').op == "range"
+    assert parse_property('P=? [F a {"init"}]').op == "state"
+    m = parse_property("multi(Pmin=? [F crashed], Pmax=? [F x=500])")
+    assert isinstance(m, A.Multi) and len(m.objectives) == 2
+    c = parse_property("Pmax=? [ F (x=length & t < 16) || F x=length ]")
+    assert c == A.ProbOp(A.Conditional(
+        A.Eventually(binop("&", binop("=", x, A.Ident("length")), binop("<", t, I(16)))),
+        A.Eventually(binop("=", x, A.Ident("length")))), "max")
+
+
+def test_nested_operators_in_state_formulas():
+    n = parse_property('P>0.5 [F "a"] & !"b"')
+    assert n == binop("&", A.ProbOp(A.Eventually(A.Label("a")), None,
+                                    A.Bound(">", A.RealLiteral(0.5))), A.Not(A.Label("b")))
+    n = parse_property('P=? [F P>=1 [G "x"]]')
+    assert n.path.operand == A.ProbOp(A.Globally(A.Label("x")), None, A.Bound(">=", I(1)))
+    assert parse_property("1 - Pmin=? [F a]") == binop("-", I(1),
+                                                       A.ProbOp(A.Eventually(a), "min"))
+
+
+def test_functions_literals_and_keywords():
+    assert parse_property("min(x, 3, t) + floor(x / 2)") == binop(
+        "+", A.Func("min", (x, I(3), t)), A.Func("floor", (binop("/", x, I(2)),)))
+    assert parse_property("pow(2, x) > 1e3") == binop(">", A.Func("pow", (I(2), x)),
+                                                      A.RealLiteral(1000.0))
+    assert parse_property("true & !false") == binop("&", A.BoolLiteral(True),
+                                                    A.Not(A.BoolLiteral(False)))
+    assert parse_property(".5") == A.RealLiteral(0.5)
+    # function names are only functions before "(": log stays a usable variable name
+    assert parse_property("log > 2") == binop(">", A.Ident("log"), I(2))
+    assert parse_property('"init"') == A.Label("init")
+
+
+def test_comments_names_and_semicolons():
+    assert parse_property('"safe": Pmin=? [F crash]; // comment') == \
+        parse_property("Pmin=? [F crash]")
+    assert parse_property("P=? [F /* inline */ a]") == parse_property("P=? [F a]")
+
+
+# ----------------------------------------------------------------------------- printing
+ROUND_TRIP = [
+    'P=? [ F crashed | (x=length) | (t=max_time)]',
+    'Pmax=? [ F (x=length & t < 16) || F x=length ]',
+    'Rmin=? [C]', 'P>0.5 [F "a"] & !"b"', 'P=? [F P>=1 [G "x"]]',
+    'R{"time"}min=? [F "goal"]', 'T=? [F a]', 'Tmax=? [F a]', 'P=? [a U<=5 b]',
+    'P=? [F[1,5] b]', 'P=? [F=3 b]', 'P>=p [F<=T (b)]', 'P=?[F<=T-1 x]',
+    'filter(max, P=? [F a], "init")', 'multi(Pmin=? [F crashed], Pmax=? [F (x=500) & (t<T)])',
+    'P=? [F a {"init"}{max}]', 'S=? [x>2]', 'R=? [S]', 'R=? [I=5]', 'R{1}=? [C<=k]',
+    'Pmax<=0.1[G !a]', 'x > 3 ? 1 : 2.5', '(a ? b : c) ? d : e', 'a ? b : c ? d : e',
+    'min(x, y) + floor(z/2) = 3', 'P=? [X a]', 'P=? [a W b]', 'P=? [a R b]', '1 - Pmin=? [F a]',
+    '(1 - 2) - (3 - 4)', '1 - (2 - 3)', '-(x + 1) * 2', '--x', '!!a', '!(a & b) | c',
+    '(a => b) => c', 'a => (b => c)', '(a <=> b) <=> c', 'a = (b = c)', '(x < 3) = (y < 4)',
+    'P=? [(a | b) U (c & d)]', 'P=? [F<=(k + 1) (-x > 0)]', 'P=? [a U<=k (-x > 0)]', 'P=? [F>=E a]', 'P>=(E) [F a]',
+    'P=? [G<=(floor) a]', 'x / 2.5e-7', 'P=? [F "with space"]', 'S>=0.2 [a]', 'Smax=? [a]',
+]
+
+
+@pytest.mark.parametrize("text", ROUND_TRIP)
+def test_round_trip(text):
+    node = parse_property(text)
+    again = parse_property(str(node))
+    assert again == node
+    assert str(again) == str(node)
+
+
+def test_printer_protects_names_the_lexer_treats_specially():
+    # "E [" would read as the CTL quantifier, "floor (" as a function call
+    for node in [A.ProbOp(A.Eventually(a), None, A.Bound(">=", A.Ident("E"))),
+                 A.ProbOp(A.Globally(a, A.StepBound(upper=A.Ident("floor"))))]:
+        assert parse_property(str(node)) == node
+
+
+def test_printing_is_canonical():
+    assert str(parse_property("Pmax=?[F x=500&t<21]")) == "Pmax=? [F x = 500 & t < 21]"
+    assert str(parse_property("P=? [F (a)]")) == "P=? [F a]"
+    assert str(parse_property("(1-2)-3")) == "1 - 2 - 3"
+    assert str(parse_property("1-(2-3)")) == "1 - (2 - 3)"
+    assert str(A.ProbOp(A.Eventually(A.Label("goal")), opt="max")) == 'Pmax=? [F "goal"]'
+    assert str(A.RewardOp(A.Cumulative(I(5)), "cost", "min")) == 'R{"cost"}min=? [C<=5]'
+
+
+hypothesis = pytest.importorskip("hypothesis", reason="hypothesis is a test dependency")
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_NAMES = st.sampled_from(["a", "b", "x", "t", "k", "length", "crashed", "T", "log", "E", "_v1"])
+_leaf = st.one_of(
+    st.builds(A.Ident, _NAMES),
+    st.builds(A.Label, st.sampled_from(["init", "goal", "a b", "x-1"])),
+    st.builds(A.IntLiteral, st.integers(0, 10 ** 6)),
+    st.builds(A.RealLiteral, st.floats(0, 1e20, allow_nan=False, allow_infinity=False)),
+    st.builds(A.BoolLiteral, st.booleans()),
+)
+_OPS = list(A.BOOL_OPS + A.COMPARISON_OPS + A.ARITH_OPS)
+
+
+def _extend(inner):
+    return st.one_of(
+        st.builds(A.BinOp, st.sampled_from(_OPS), inner, inner),
+        st.builds(A.Not, inner), st.builds(A.Neg, inner),
+        st.builds(A.Ite, inner, inner, inner),
+        st.builds(lambda n, xs: A.Func(n, tuple(xs)), st.sampled_from(["min", "max"]),
+                  st.lists(inner, min_size=2, max_size=3)),
+        st.builds(lambda ar: A.Func("floor", (ar,)), inner),
+        st.builds(A.ProbOp, _paths(inner), st.sampled_from([None, "min", "max"]),
+                  st.one_of(st.none(), st.builds(A.Bound, st.sampled_from(["<", "<=", ">", ">="]),
+                                                 inner))),
+        st.builds(A.RewardOp, _reward_paths(inner),
+                  st.one_of(st.none(), st.sampled_from(["time", "cost"]), st.integers(1, 3)),
+                  st.sampled_from([None, "min", "max"])),
+        st.builds(A.SteadyOp, inner),
+        st.builds(A.Filter, st.sampled_from(A.FILTER_OPS), inner, st.one_of(st.none(), inner)),
+    )
+
+
+def _step_bounds(inner):
+    return st.one_of(
+        st.none(),
+        st.builds(lambda v, s: A.StepBound(upper=v, upper_strict=s), inner, st.booleans()),
+        st.builds(lambda v, s: A.StepBound(lower=v, lower_strict=s), inner, st.booleans()),
+        st.builds(lambda u, v: A.StepBound(u, v), inner, inner),
+    )
+
+
+def _paths(inner):
+    simple = st.one_of(
+        st.builds(A.Next, inner),
+        st.builds(A.Eventually, inner, _step_bounds(inner)),
+        st.builds(A.Globally, inner, _step_bounds(inner)),
+        st.builds(A.Until, inner, inner, _step_bounds(inner)),
+        st.builds(A.WeakUntil, inner, inner, _step_bounds(inner)),
+        st.builds(A.Release, inner, inner, _step_bounds(inner)),
+    )
+    return st.one_of(simple, st.builds(A.Conditional, simple, simple))
+
+
+def _reward_paths(inner):
+    return st.one_of(st.builds(A.Eventually, inner), st.builds(A.Cumulative, st.none() | inner),
+                     st.builds(A.Instantaneous, inner), st.just(A.LongRun()))
+
+
+_exprs = st.recursive(_leaf, _extend, max_leaves=12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_exprs)
+def test_round_trip_generated(node):
+    text = str(node)
+    parsed = parse_property(text)
+    assert parsed == node, text
+    assert str(parsed) == text
+
+
+# ----------------------------------------------------------------------------- errors
+def _err(text, cls=PropertySyntaxError):
+    with pytest.raises(cls) as info:
+        parse_property(text)
+    msg = str(info.value)
+    assert "\n" not in msg
+    return info.value, msg
+
+
+def test_syntax_error_carries_position_and_expectation():
+    e, msg = _err("P=? [F ]")
+    assert msg == ("property, column 8: unexpected ']' (expected a path or state formula) "
+                   "in 'P=? [F ]'")
+    assert (e.line, e.column, e.text) == (1, 8, "']'")
+    assert "an identifier" in e.expected and "a number" in e.expected
+    assert e.excerpt == "P=? [F ]\n       ^"
+    _e, msg = _err("P=? [F @]")
+    assert "unexpected character '@'" in msg and "column 8" in msg
+
+
+def test_source_name_in_errors():
+    with pytest.raises(PropertySyntaxError, match=r"^property 2, column 8:"):
+        parse_property("P=? [F ]", source="property 2")
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("P=?[F x==500]", "use = for equality"),
+    ("P? [F a]", "write P=?"),
+    ("P==? [F a]", "write P=?"),
+    ("P=? F a", "square brackets"),
+    ("P=?(F a)", "square brackets"),
+    ("P>=0.5", "square brackets"),
+    ("P=? [F a", "missing ']'"),
+    ("P=? [F (a & b]", "missing ')'"),
+    ("P=? [F (a & b)", "missing ']'"),
+    ("P=? [F a)]", "unbalanced parentheses"),
+    ("P=? [F a]]", "unbalanced brackets"),
+    ("P=? [F a && b]", "use & for 'and'"),
+    ("a || b", "use | for 'or'; || is only the conditional operator"),
+    ("P=? [F a] || P=? [F b]", "conditional operator"),
+    ("P=? [C<=5]", "reward path formulas"),
+    ("Pmax=? [F^{rew{\"time\"}<=5} a]", "reward-bounded"),
+])
+def test_friendly_hints(text, fragment):
+    _e, msg = _err(text)
+    assert fragment in msg
+
+
+def test_conditional_is_allowed_inside_brackets():
+    assert isinstance(parse_property("P=? [F a || F b]").path, A.Conditional)
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("F a", "must be inside an operator: write P=? [F a]"),
+    ("P=? [a]", "needs a path formula"),
+    ("P=? [X<=3 a]", "takes no step bound"),
+    ("R=? [a]", "reward path formula"),
+    ("filter(maxx, P=? [F a])", "did you mean max?"),
+    ("min(x)", "at least two arguments"),
+    ("pow(x)", "takes 2 arguments"),
+    ("Pmin min=? [F a]", "already says min"),
+    ('P=? [F ""]', "empty label"),
+    ("", "empty property"),
+    ("// only a comment", "empty property"),
+    ("multi(x, P=? [F a])", "objectives must be P or R"),
+])
+def test_invalid_properties(text, fragment):
+    _e, msg = _err(text, PropertyError)
+    assert fragment in msg
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("P=? [G F a]", "LTL"),
+    ("P=? [(F a) & (G b)]", "LTL"),
+    ("P=? [F (a U b)]", "LTL"),
+    ("E [F a]", "CTL path quantifier E"),
+    ("A [G a]", "CTL path quantifier A"),
+    ("R=? [F<=3 a]", "C<=k"),
+    ("R=? [G a]", "not 'G a'"),
+])
+def test_unsupported_constructs(text, fragment):
+    _e, msg = _err(text, UnsupportedError)
+    assert fragment in msg
+
+
+def test_errors_are_user_errors_and_value_errors():
+    from mcadas.errors import UserError
+    with pytest.raises(UserError):
+        parse_property("P=? [F ]")
+    with pytest.raises(ValueError):
+        parse_property("P=? [F ]")
+
+
+def test_parse_speed():
+    text = "Pmax=? [ F (x=length & t < 16) || F x=length ]"
+    parse_property(text)
+    n = 200
+    t0 = time.perf_counter()
+    for _ in range(n):
+        parse_property(text)
+    per = (time.perf_counter() - t0) / n
+    assert per < 0.01, f"{per * 1e3:.2f} ms per property"
+
+
+# ----------------------------------------------------------------------------- files
+FILE = """// ADAS properties
+const int T;
+const double p = 0.5;
+const int L = 2 * 250;
+label "end" = x=L;
+formula late = t >= T;
+
+// RESULT: 0.25
+Pmin=? [ F crashed ]
+"live": Pmax=? [ F "end" & !late ];
+P>=p [ F "end" ] R=? [ C ]
+"""
+
+
+def test_property_file_structure():
+    pf = parse_properties(FILE)
+    assert [p.name for p in pf] == [None, "live", None, None]
+    assert [p.line for p in pf] == [9, 10, 11, 11]
+    assert pf[0].comment == "RESULT: 0.25"
+    assert pf[0].text == "Pmin=? [ F crashed ]"
+    assert pf["live"].node == A.ProbOp(A.Eventually(binop(
+        "&", A.Label("end"), A.Not(binop(">=", t, A.Ident("T"))))), "max")  # formula expanded
+    assert pf.constants["T"] == A.ConstDecl("int", None)
+    assert pf.constants["p"] == A.ConstDecl("double", A.RealLiteral(0.5))
+    assert pf.labels == {"end": binop("=", x, A.Ident("L"))}
+    assert pf.formulas == {"late": binop(">=", t, A.Ident("T"))}
+    assert isinstance(pf[3].node, A.RewardOp)
+    assert len(pf) == 4
+
+
+def test_property_file_constants_and_substitution():
+    pf = parse_properties(FILE)
+    assert pf.constant_values({"T": 21}) == {"T": 21, "p": 0.5, "L": 500}
+    sub = pf.substitute({"T": 21})
+    assert str(sub["live"].node) == "Pmax=? [F x = 500 & !t >= 21]"
+    assert str(sub[2].node) == "P>=0.5 [F x = 500]"
+    kept = pf.substitute({"T": 21}, labels=False)
+    assert str(kept["live"].node) == 'Pmax=? [F "end" & !t >= 21]'
+    # constants passed to the parser are substituted straight away
+    pf2 = parse_properties(FILE, constants={"T": 20})
+    assert str(pf2["live"].node) == 'Pmax=? [F "end" & !t >= 20]'
+    # undefined constants stay identifiers
+    assert "t >= T" in str(pf.substitute()["live"].node)
+    with pytest.raises(PropertyError, match="declared int"):
+        pf.constant_values({"T": 2.5})
+
+
+def test_property_file_prints_back():
+    pf = parse_properties(FILE)
+    again = parse_properties(str(pf))
+    assert [p.node for p in again] == [p.node for p in pf]
+    assert again.constants == pf.constants and again.labels == pf.labels
+
+
+def test_property_file_errors_name_the_line():
+    with pytest.raises(PropertySyntaxError) as info:
+        parse_properties("P=? [F a]\n\nP=? [F b &]\n", source="my.pctl")
+    assert str(info.value).startswith("my.pctl, line 3, column 11: unexpected ']'")
+    assert info.value.line == 3
+    with pytest.raises(PropertySyntaxError, match="defined twice"):
+        parse_properties("const int T = 1;\nconst int T = 2;")
+    with pytest.raises(PropertySyntaxError, match="property 'a' is defined twice"):
+        parse_properties('"a": P=? [F x]\n"a": P=? [F y]')
+
+
+def test_semicolonless_files_and_multiline_properties():
+    pf = parse_properties("P=? [F a]\nR=? [F b]\nP=? [\n  F c\n]\n")
+    assert [str(p.node) for p in pf] == ["P=? [F a]", "R=? [F b]", "P=? [F c]"]
+    assert [p.line for p in pf] == [1, 2, 3]
+
+
+# ----------------------------------------------------------------------------- constants
+def test_parse_constants():
+    assert parse_constants("T=21,length=500") == {"T": 21, "length": 500}
+    assert parse_constants("T=21", "p=0.5", "b=true") == {"T": 21, "p": 0.5, "b": True}
+    assert parse_constants("x=-3, y=1e-3") == {"x": -3, "y": 0.001}
+    assert parse_constants() == {}
+    for bad in ["T", "T=", "=3", "T=abc", "T=1,,x=2", "T=1=2", "T=nan", "1x=3"]:
+        with pytest.raises(PropertyError):
+            parse_constants(bad)
+    with pytest.raises(PropertyError, match="twice"):
+        parse_constants("T=1", "T=2")
+    assert parse_constants("T=1", "T=1") == {"T": 1}
+
+
+# ----------------------------------------------------------------------------- shared files
+def _shared_files(root: Path, patterns) -> list[Path]:
+    if not root.is_dir():
+        return []
+    out = []
+    for pat in patterns:
+        out.extend(root.rglob(pat))
+    return sorted(set(out))
+
+
+REF_FILES = _shared_files(REF_PROPS, ["*.pctl"])
+
+
+@pytest.mark.skipif(not REF_PROPS.is_dir(), reason=f"shared reference data absent ({REF_PROPS})")
+def test_reference_property_files_exist():
+    assert len(REF_FILES) >= 11
+
+
+@pytest.mark.parametrize("path", REF_FILES, ids=lambda p: p.name)
+def test_reference_property_files_parse(path):
+    pf = parse_properties(path.read_text(), source=str(path))
+    assert len(pf) >= 1
+    for prop in pf:
+        assert parse_property(str(prop.node)) == prop.node
+        assert isinstance(prop.node, A.ProbOp | A.RewardOp)
+
+
+@pytest.mark.skipif(not REF_PROPS.is_dir(), reason=f"shared reference data absent ({REF_PROPS})")
+def test_reference_semantics_of_liveness_and_conditional():
+    pf = parse_properties((REF_PROPS / "human_storm_properties.pctl").read_text(),
+                          constants={"length": 500, "max_time": 30})
+    assert str(pf[1].node) == "P=? [F crashed | x = 500 | t = 30]"
+    cond = pf[2].node.path
+    assert isinstance(cond, A.Conditional)
+    assert str(cond) == "F x = 500 & t < 16 || F x = 500"
+
+
+# PRISM regression and QVBS property files: what parses, and why the rest does not
+QVBS_FILES = _shared_files(QVBS, ["*.props", "*.prctl", "*.pctl"])
+# reward-bounded path formulas F^{rew{...}<=b} (Modest/QVBS syntax) are not supported
+QVBS_EXPECTED_FAILURES = {"eajs.props": "reward-bounded", "firewire.false.props": "reward-bounded"}
+
+
+@pytest.mark.parametrize("path", QVBS_FILES, ids=lambda p: p.name)
+def test_benchmark_property_files(path):
+    text = path.read_text()
+    if path.name in QVBS_EXPECTED_FAILURES:
+        with pytest.raises(PropertyError, match=QVBS_EXPECTED_FAILURES[path.name]):
+            parse_properties(text, source=path.name)
+        return
+    pf = parse_properties(text, source=path.name)
+    for prop in pf:
+        assert parse_property(str(prop.node)) == prop.node
