@@ -24,18 +24,25 @@ from mcadas.adas.tables import ADAS_GAINS, D_LC_MAX, HUMAN_GAINS, N_V, load_cont
 
 
 def bench(gains, runs, seed, label):
+    """Simulate a full table exactly as simulate_control_table does (stream g for gain set g)."""
     G = len(gains)
-    lane, k, d, v1, v2 = control_table_keys(G)
-    t0 = time.perf_counter()
-    r = simulate_lane_changes(lane, d, v1, v2, np.asarray(gains)[k], runs=runs, seed=seed,
-                              progress=None)
-    el = time.perf_counter() - t0
-    rows = lane.size
-    print(f"{label}: {rows} rows x {runs} runs: {el:.2f} s; {r.steps} run-steps "
-          f"(mean {r.steps / (rows * runs):.2f} steps per run) = "
-          f"{r.steps / el / 1e6:.2f} M run-steps/s")
+    lane, _, d, v1, v2 = control_table_keys(1)
     shape = (2, G, D_LC_MAX, N_V, N_V)
-    return {f: getattr(r, f).reshape(shape) for f in ("crash", "dx", "vf", "dt")}
+    out = {f: np.zeros(shape) for f in ("crash", "dx", "vf", "dt")}
+    steps = 0
+    t0 = time.perf_counter()
+    for g, gain in enumerate(gains):
+        r = simulate_lane_changes(lane, d, v1, v2, gain, runs=runs, seed=seed, stream=g,
+                                  progress=None)
+        steps += r.steps
+        for f in out:
+            out[f][:, g] = getattr(r, f).reshape(2, D_LC_MAX, N_V, N_V)
+    el = time.perf_counter() - t0
+    rows = G * lane.size
+    print(f"{label}: {rows} rows x {runs} runs: {el:.2f} s; {steps} run-steps "
+          f"(mean {steps / (rows * runs):.2f} steps per run) = "
+          f"{steps / el / 1e6:.2f} M run-steps/s (rows*runs*steps per second)")
+    return out
 
 
 def _q(a):

@@ -284,15 +284,13 @@ def test_noise_free_simulation_matches_literal_reference(gains):
 
 
 def test_noisy_simulation_matches_reference_fed_with_the_same_noise():
-    """Same normal draws as the simulator (block 0 of seed 7) -> identical aggregates."""
-    from mcadas.adas.lanechange import BLOCK_ROWS  # noqa: F401  (documented layout)
-
+    """Same normal draws as the simulator (stream 0, block 0 of seed 7) -> same aggregates."""
     p = LaneChangeParams()
     runs = 4
     lane, d, v1, v2 = (np.array(c) for c in zip(*ROWS))
     m = len(ROWS)
     r = simulate_lane_changes(lane, d, v1, v2, HUMAN_GAINS[0], runs=runs, seed=7, params=p)
-    gen = np.random.default_rng(np.random.SeedSequence(7, spawn_key=(0,)))
+    gen = np.random.default_rng(np.random.SeedSequence(7, spawn_key=(0, 0)))
     draws = np.stack([gen.standard_normal((2, m * runs)) for _ in range(60)]) * 2.0
     for i, row in enumerate(ROWS):
         nz = [iter([(draws[s, 0, i * runs + j], draws[s, 1, i * runs + j])
@@ -340,6 +338,14 @@ def test_reproducible_and_independent_of_chunking():
     for f in ("crash", "dx", "vf", "dx2", "dt"):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
     assert not np.array_equal(a.crash, c.crash)
+
+
+def test_human_table_equals_c1_part_of_the_adas_table():
+    h = simulate_control_table(HUMAN_GAINS, runs=2, seed=8, progress=False)
+    a = simulate_control_table(ADAS_GAINS, runs=2, seed=8, progress=False)
+    for f in ("crash", "dx", "vf", "dt", "dx2"):
+        assert np.array_equal(getattr(a.human(), f), getattr(h, f)), f
+    assert (a.dt[:, 2] == 4).mean() > 0.99 and not np.array_equal(a.crash[:, 1], h.crash[:, 0])
 
 
 def test_loop_guard_and_step_limit():

@@ -22,9 +22,11 @@ Semantics (SPEC.md section 3.1, kept with all its quirks):
   subtraction of ``d`` in ``delta_x1`` for the return manoeuvre, ``vf1 >= vi1``).
 
 Random numbers: the rows are cut into fixed blocks of :data:`BLOCK_ROWS` rows; block ``b``
-draws its noise from ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(b,)))``, two
-standard normals per run and step.  The results therefore depend only on ``(rows, runs, seed)``,
-not on the memory chunk size.
+of a call with stream number ``s`` draws its noise from
+``numpy.random.default_rng(SeedSequence(seed, spawn_key=(s, b)))``, two standard normals per
+run and step.  The results therefore depend only on ``(rows, runs, seed, stream)``, not on the
+memory chunk size.  :func:`simulate_control_table` uses stream ``g`` for gain set ``g``, so the
+C1 part of a 3-gain table is identical to the human table of the same seed.
 """
 
 from __future__ import annotations
@@ -37,12 +39,13 @@ from .tables import (ADAS_GAINS, D_LC_MAX, HUMAN_GAINS, N_V, V_MAX, V_MIN, Contr
 
 #: Version of the simulator semantics; part of every cache key.  Bump on any change that can
 #: alter a simulated number.
-SIM_VERSION = 1
+SIM_VERSION = 2
 #: Rows per random-number block (fixed: part of the reproducibility contract).
 BLOCK_ROWS = 64
 
 __all__ = ["SIM_VERSION", "LaneChangeParams", "LaneChangeResult", "simulate_lane_changes",
-           "simulate_control_table", "control_table_keys", "round_half_away"]
+           "simulate_control_table", "control_table_keys", "round_half_away", "HUMAN_GAINS",
+           "ADAS_GAINS"]
 
 
 def round_half_away(x, decimals: int = 0):
@@ -204,7 +207,7 @@ def _power_sums(max_k: int, dt: float) -> np.ndarray:
     return np.cumsum(t[None, :] ** np.arange(5)[:, None], axis=1)
 
 
-def _simulate_block_set(o_lane, d, vi1, vi2, gains, runs, seed, block_ids, p):
+def _simulate_block_set(o_lane, d, vi1, vi2, gains, runs, seed, stream, block_ids, p):
     """Simulate the rows of a chunk (made of whole RNG blocks); returns per-run raw results."""
     from ..errors import NumericalError
 
@@ -215,7 +218,7 @@ def _simulate_block_set(o_lane, d, vi1, vi2, gains, runs, seed, block_ids, p):
     start = 0
     for b in block_ids:
         stop = min(start + BLOCK_ROWS, m)
-        gen = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(b),)))
+        gen = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(stream), int(b))))
         bounds.append((gen, start * runs, stop * runs))
         start = stop
 
@@ -272,8 +275,9 @@ def _simulate_block_set(o_lane, d, vi1, vi2, gains, runs, seed, block_ids, p):
             out_vx[j] = vxf
             out_k[j] = kf_
             out_s[0, j], out_s[1, j], out_s[2, j] = a0, a1, a2
+            keep = np.flatnonzero(act)      # integer take is faster than boolean masks
             (idx, x, y, xl, vx, vy, v2, ystar, kf, kn, ki, shift, tn_prev, tf_prev, thw_prev,
-             coll, s0, s1, s2) = (a[act] for a in (
+             coll, s0, s1, s2) = (a.take(keep) for a in (
                 idx, x, y, xl, vx, vy, v2, ystar, kf, kn, ki, shift, tn_prev, tf_prev,
                 thw_prev, coll, s0, s1, s2))
             if not idx.size:
@@ -286,7 +290,7 @@ def _simulate_block_set(o_lane, d, vi1, vi2, gains, runs, seed, block_ids, p):
         noise = np.empty((2, n))
         for gen, a, b in bounds:
             noise[:, a:b] = gen.standard_normal((2, b - a))
-        noise = noise[:, idx] * sig
+        noise = (noise if idx.size == n else noise.take(idx, axis=1)) * sig
 
         # (1) collision check on the current positions
         coll |= (np.abs(x - xl) < p.box_length) & (np.abs(y - yl) < p.box_width)
@@ -359,7 +363,8 @@ def _make_progress(progress, total, desc):
 
 def simulate_lane_changes(o_lane, d, vi1, vi2, gains=HUMAN_GAINS[0], *, runs: int = 100,
                           seed: int = 0, params: LaneChangeParams | None = None,
-                          chunk_runs: int = 400_000, progress=False) -> LaneChangeResult:
+                          stream: int = 0, chunk_runs: int = 400_000,
+                          progress=False) -> LaneChangeResult:
     """Simulate ``runs`` noisy lane changes for each row and aggregate them.
 
     Parameters
@@ -376,6 +381,8 @@ def simulate_lane_changes(o_lane, d, vi1, vi2, gains=HUMAN_GAINS[0], *, runs: in
         Seed of the random numbers (reproducible; see the module docstring).
     params : LaneChangeParams, optional
         Simulation constants; defaults to the paper's.
+    stream : int, optional
+        Independent random stream number for the same seed (default 0).
     chunk_runs : int, optional
         Upper bound on the number of runs simulated at once (memory; about 250 bytes each).
         Does not change the results.
@@ -405,14 +412,19 @@ def simulate_lane_changes(o_lane, d, vi1, vi2, gains=HUMAN_GAINS[0], *, runs: in
     kfin = np.zeros(m * runs, dtype=np.int64)
     sx = np.zeros((3, m * runs))
     steps = 0
+    from contextlib import nullcontext
+
+    from ..progress import Progress
+
     bar = _make_progress(progress, m, "lane-change table")
-    with bar:
+    # a Progress passed in is updated but not opened/closed here (the caller owns it)
+    with (nullcontext(bar) if isinstance(progress, Progress) else bar):
         for b0 in range(0, n_blocks, blocks_per_chunk):
             b1 = min(b0 + blocks_per_chunk, n_blocks)
             r0, r1 = b0 * BLOCK_ROWS, min(b1 * BLOCK_ROWS, m)
             sl = slice(r0 * runs, r1 * runs)
             c, v, kk, s, st = _simulate_block_set(o_lane[r0:r1], d[r0:r1], vi1[r0:r1],
-                                                  vi2[r0:r1], g[r0:r1], runs, seed,
+                                                  vi2[r0:r1], g[r0:r1], runs, seed, stream,
                                                   range(b0, b1), p)
             coll[sl], vxf[sl], kfin[sl], sx[:, sl] = c, v, kk, s
             steps += st
@@ -459,14 +471,17 @@ def simulate_control_table(gains=HUMAN_GAINS, *, runs: int = 100, seed: int = 0,
     if not gains or any(len(g) != 3 for g in gains):
         raise ValueError("gains must be a non-empty list of (k_far, k_near, k_I) triples")
     G = len(gains)
-    lane, k, d, v1, v2 = control_table_keys(G)
-    r = simulate_lane_changes(lane, d, v1, v2, np.asarray(gains)[k], runs=runs, seed=seed,
-                              params=params, chunk_runs=chunk_runs, progress=progress)
+    lane, _, d, v1, v2 = control_table_keys(1)
     shape = (2, G, D_LC_MAX, N_V, N_V)
-    return ControlTable(r.crash.reshape(shape), r.dx.reshape(shape), r.vf.reshape(shape),
-                        r.dt.reshape(shape), gains=gains, runs=runs, dx2=r.dx2.reshape(shape))
+    out = {f: np.zeros(shape, dtype=float if f == "crash" else np.int64)
+           for f in ("crash", "dx", "vf", "dt", "dx2")}
+    bar = _make_progress(progress, G * lane.size, "lane-change table")
+    with bar:
+        for g, gain in enumerate(gains):    # stream g: C1 rows equal the human table's
+            r = simulate_lane_changes(lane, d, v1, v2, gain, runs=runs, seed=seed, stream=g,
+                                      params=params, chunk_runs=chunk_runs, progress=bar)
+            for f in out:
+                out[f][:, g] = getattr(r, f).reshape(2, D_LC_MAX, N_V, N_V)
+    return ControlTable(out["crash"], out["dx"], out["vf"], out["dt"], gains=gains, runs=runs,
+                        dx2=out["dx2"])
 
-
-# re-exported for convenience
-HUMAN_GAINS = HUMAN_GAINS
-ADAS_GAINS = ADAS_GAINS
