@@ -147,12 +147,12 @@ def _eval(node: A.Node, env: _Env) -> np.ndarray:
     if t is A.Func:
         return _func(node, env)
     if isinstance(node, (A.ProbOp, A.RewardOp, A.SteadyOp, A.Filter, A.Multi)):
+        if env.model is None:
+            raise PropertyError(f"'{_describe(node)}' cannot appear in a constant expression")
         if env.nested is None:
             raise UnsupportedError(
                 f"'{_describe(node)}' needs the model checker; state-expression evaluation "
                 f"handles only variables, labels, constants and operators on them")
-        if env.model is None:
-            raise PropertyError(f"'{_describe(node)}' cannot appear in a constant expression")
         return np.asarray(env.nested(node))
     if isinstance(node, A.PathFormula):
         raise PropertyError(f"path formula '{_describe(node)}' is not a state expression")
