@@ -508,3 +508,39 @@ def test_simulated_tables_entry_point(tmp_path, monkeypatch):
     with pytest.raises(TypeError):
         make_tables("not a table")
     assert os.environ["MCADAS_CACHE_DIR"] == str(tmp_path)
+
+
+# -------------------------------------------------------------------- loader column checks
+def _saved(tmp_path):
+    ct = simulate_control_table(HUMAN_GAINS, runs=1, seed=0, progress=False)
+    save_tables(make_tables(ct), tmp_path)
+    return tmp_path
+
+
+def _edit_line(path, lineno, col, value):
+    lines = path.read_text().splitlines(keepends=True)
+    parts = lines[lineno - 1].rstrip("\n").split(",")
+    parts[col] = value
+    lines[lineno - 1] = ",".join(parts) + "\n"
+    path.write_text("".join(lines))
+
+
+@pytest.mark.parametrize("col,name", [(5, "delta_x1"), (6, "vf1"), (8, "delta_t")])
+def test_loader_rejects_fractional_integer_columns(tmp_path, col, name):
+    from mcadas.errors import FormatError
+
+    d = _saved(tmp_path)
+    _edit_line(d / "control_table.csv", 7, col, "6.5")
+    with pytest.raises(FormatError, match=name) as e:
+        load_tables(d)
+    assert e.value.line == 7
+
+
+def test_loader_rejects_fractional_acceleration(tmp_path):
+    from mcadas.errors import FormatError
+
+    d = _saved(tmp_path)
+    _edit_line(d / "acc_table.csv", 3, 3, "0.5")
+    with pytest.raises(FormatError, match="'a'") as e:
+        load_tables(d)
+    assert e.value.line == 3

@@ -149,6 +149,18 @@ def _expect_keys(arr, cols, expected, path, what):
                           path=str(path), line=r + 2)
 
 
+def _expect_integer(arr, cols, path, names):
+    """Columns that the models use as integers must hold whole numbers (no silent truncation)."""
+    from ..errors import FormatError
+
+    for j, name in zip(cols, names):
+        bad = np.flatnonzero(arr[:, j] != np.round(arr[:, j]))
+        if bad.size:
+            r = int(bad[0])
+            raise FormatError(f"column {name!r} must hold whole numbers, got {arr[r, j]!r} "
+                              f"({bad.size} such rows)", path=str(path), line=r + 2)
+
+
 def load_control_table(path) -> ControlTable:
     """Read ``control_table.csv`` (34,400 rows: one gain set; 103,200: three)."""
     from ..errors import FormatError
@@ -170,6 +182,7 @@ def load_control_table(path) -> ControlTable:
         r = int(np.flatnonzero((p < 0) | (p > 1))[0])
         raise FormatError(f"collision probability {p[r]} outside [0, 1]", path=str(path),
                           line=r + 2)
+    _expect_integer(arr, [5, 6, 7, 8], path, CONTROL_COLUMNS[5:])
     if (arr[:, 8] <= 0).any():
         r = int(np.flatnonzero(arr[:, 8] <= 0)[0])
         raise FormatError(f"manoeuvre duration {arr[r, 8]} must be positive", path=str(path),
@@ -190,6 +203,7 @@ def load_acc_table(path) -> AccTable:
     arr = _read_csv(path, ACC_COLUMNS)
     d, v = np.meshgrid(np.arange(1, D_MAX + 1), np.arange(V_MIN, V_MAX + 1), indexing="ij")
     _expect_keys(arr, [0, 1], np.stack([d.ravel(), v.ravel()], 1), path, "acc table")
+    _expect_integer(arr, [3], path, ["a"])
     return AccTable(arr[:, 3].astype(np.int64).reshape(D_MAX, N_V))
 
 
