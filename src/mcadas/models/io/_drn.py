@@ -192,7 +192,7 @@ def read_drn(path, *, fix_deadlocks: bool = True,
     badp = ~((prob >= 0) & (prob <= 1 + row_tolerance))
     if badp.any():
         k = int(np.flatnonzero(badp)[0])
-        rows.fail(k, f"probability {prob[k]!r} out of [0, 1]")
+        rows.fail(k, f"probability {float(prob[k])!r} out of [0, 1]")
     tcount = np.bincount(trans_row, minlength=R) if len(trans_row) else np.zeros(R, np.int64)
     if (tcount == 0).any():
         r = int(np.flatnonzero(tcount == 0)[0])
@@ -208,7 +208,7 @@ def read_drn(path, *, fix_deadlocks: bool = True,
     off = np.abs(sums - 1) > row_tolerance
     if off.any():
         r = int(np.flatnonzero(off)[0])
-        raise FormatError(f"probabilities of this action sum to {sums[r]!r}, expected 1",
+        raise FormatError(f"probabilities of this action sum to {float(sums[r])!r}, expected 1",
                           path=p, line=int(a_lines[r]))
     if hdr["type"] == "dtmc":  # one row per state, even for states without an action
         per_state = np.bincount(row_state[trans_row], minlength=n) if R else np.zeros(n, int)

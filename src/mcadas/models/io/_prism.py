@@ -21,7 +21,8 @@ from ._text import Rows, atomic_write_many, parse_rows, read_bytes, split_first_
 #: ``# Reward structure "name"`` line (PRISM's unnamed reward structure)
 DEFAULT_REWARD_NAME = "default"
 
-_ACTION_RE = re.compile(rb"[ \t]([A-Za-z_][^\s]*)[ \t]*(?=\r?\n|\Z)")
+_ACTION_RE = re.compile(rb"[ \t](?!(?i:nan|inf|infinity)[ \t]*(?:\r?\n|\Z))([A-Za-z_][^\s]*)"
+                        rb"[ \t]*(?=\r?\n|\Z)")
 _REWARD_NAME_RE = re.compile(r'^#\s*Reward structure\s+"([^"]*)"', re.I)
 
 
@@ -198,7 +199,7 @@ def _read_tra(path: Path, tol: float) -> dict:
     bad = ~((prob >= 0) & (prob <= 1 + tol))
     if bad.any():
         r = int(np.flatnonzero(bad)[0])
-        rows.fail(r, f"probability {prob[r]!r} out of [0, 1]")
+        rows.fail(r, f"probability {float(prob[r])!r} out of [0, 1]")
     if kind == "dtmc":
         gs = np.arange(n + 1, dtype=np.int64)
         row = src
@@ -240,7 +241,7 @@ def _read_tra(path: Path, tol: float) -> dict:
         k = int(np.flatnonzero(row == r)[0])
         s = int(np.searchsorted(gs, r, side="right") - 1)
         what = f"state {s}" if kind == "dtmc" else f"state {s} choice {r - gs[s]}"
-        rows.fail(k, f"probabilities of {what} sum to {sums[r]!r}, expected 1 "
+        rows.fail(k, f"probabilities of {what} sum to {float(sums[r])!r}, expected 1 "
                      f"(tolerance {tol:g})")
     if order is None:
         indptr = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=R))])
