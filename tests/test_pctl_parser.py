@@ -292,11 +292,12 @@ def _err(text, cls=PropertySyntaxError):
 
 def test_syntax_error_carries_position_and_expectation():
     e, msg = _err("P=? [F ]")
-    assert msg == ("property, column 8: unexpected ']' (expected a path or state formula) "
-                   "in 'P=? [F ]'")
+    assert msg == "property, column 8: unexpected ']' (expected a state formula) in 'P=? [F ]'"
     assert (e.line, e.column, e.text) == (1, 8, "']'")
     assert "an identifier" in e.expected and "a number" in e.expected
     assert e.excerpt == "P=? [F ]\n       ^"
+    _e, msg = _err("P=? []")
+    assert "unexpected ']' (expected a path formula)" in msg
     _e, msg = _err("P=? [F @]")
     assert "unexpected character '@'" in msg and "column 8" in msg
 

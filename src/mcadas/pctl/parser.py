@@ -345,10 +345,11 @@ def _readable(name: str) -> str:
     return name.lower()
 
 
-def _expected_text(expected: set[str]) -> str:
+def _expected_text(expected: set[str], before: str = "") -> str:
     exp = set(expected)
     if {"IDENT", "INT", "LPAR"} <= exp:
-        what = "a state formula" if "F" not in exp else "a path or state formula"
+        what = "a path formula" if "F" in exp and before.rstrip().endswith("[") \
+            else "a state formula"
         rest = exp - _STATE_START - {"F", "G", "X", "TQUERY", "CTLQ", "FUNC", "MIN", "MAX",
                                      "PMIN", "PMAX", "RMIN", "RMAX", "S", "SMIN", "SMAX",
                                      "LRA", "LRAMIN", "LRAMAX", "FILTER", "MULTI", "C", "I"}
@@ -445,7 +446,7 @@ def _syntax_error(text: str, e: UnexpectedInput, where: str) -> PropertySyntaxEr
     if col is None or col < 1:
         col = pos - (text.rfind("\n", 0, pos) + 1) + 1
     src_line = _line_of(text, line)
-    exp_txt = _expected_text(expected) if expected else ""
+    exp_txt = _expected_text(expected, text[:pos]) if expected else ""
     if isinstance(e, UnexpectedCharacters):
         msg = f"unexpected character {offending}"
     else:
