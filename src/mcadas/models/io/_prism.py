@@ -21,8 +21,11 @@ from ._text import Rows, atomic_write_many, parse_rows, read_bytes, split_first_
 #: ``# Reward structure "name"`` line (PRISM's unnamed reward structure)
 DEFAULT_REWARD_NAME = "default"
 
-_ACTION_RE = re.compile(rb"[ \t](?!(?i:nan|inf|infinity)[ \t]*(?:\r?\n|\Z))([A-Za-z_][^\s]*)"
-                        rb"[ \t]*(?=\r?\n|\Z)")
+_LETTER_RE = re.compile(rb"[A-DF-Za-df-z_]")  # cheap pre-filter (e/E occur in exponents)
+#: a trailing action label after exactly 3 (DTMC) or 4 (MDP) numeric columns
+_ACTION_RE = {k: re.compile(rb"^([ \t]*" + rb"[ \t]+".join([rb"[-+.\w]+"] * k) + rb")[ \t]+"
+                            rb"(?!(?i:nan|inf|infinity)[ \t]*\r?$)([A-Za-z_][^\s]*)[ \t]*(\r?)$",
+                            re.M) for k in (3, 4)}
 _REWARD_NAME_RE = re.compile(r'^#\s*Reward structure\s+"([^"]*)"', re.I)
 
 
@@ -168,14 +171,15 @@ def _read_tra(path: Path, tol: float) -> dict:
                           path=p, line=1)
     # optional trailing action label: replace it by a numeric id (only when present)
     action_names: list[str] = []
-    if _ACTION_RE.search(body):
+    rx = _ACTION_RE[3 if kind == "dtmc" else 4]
+    if _LETTER_RE.search(body) and rx.search(body):
         ids: dict[bytes, int] = {}
 
         def sub(mo):
-            k = ids.setdefault(mo.group(1), len(ids))
-            return b" %d" % k
+            k = ids.setdefault(mo.group(2), len(ids))
+            return b"%s %d%s" % (mo.group(1), k, mo.group(3))
 
-        body = _ACTION_RE.sub(sub, body)
+        body = rx.sub(sub, body)
         action_names = [k.decode("utf-8", "replace") for k in ids]
     if kind == "dtmc":
         rows = parse_rows(body, path=p, first_line=2, ncols=(3, 4) if action_names else (3,),
