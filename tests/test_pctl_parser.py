@@ -181,7 +181,8 @@ ROUND_TRIP = [
     'min(x, y) + floor(z/2) = 3', 'P=? [X a]', 'P=? [a W b]', 'P=? [a R b]', '1 - Pmin=? [F a]',
     '(1 - 2) - (3 - 4)', '1 - (2 - 3)', '-(x + 1) * 2', '--x', '!!a', '!(a & b) | c',
     '(a => b) => c', 'a => (b => c)', '(a <=> b) <=> c', 'a = (b = c)', '(x < 3) = (y < 4)',
-    'P=? [(a | b) U (c & d)]', 'P=? [F<=(k + 1) (-x > 0)]', 'P=? [a U<=k (-x > 0)]', 'P=? [F>=E a]', 'P>=(E) [F a]',
+    'P=? [(a | b) U (c & d)]', 'P=? [F<=(k + 1) (-x > 0)]', 'P=? [a U<=k (-x > 0)]',
+    'P=? [F>=E a]', 'P>=(E) [F a]',
     'P=? [G<=(floor) a]', 'x / 2.5e-7', 'P=? [F "with space"]', 'S>=0.2 [a]', 'Smax=? [a]',
 ]
 
@@ -239,7 +240,8 @@ def _extend(inner):
                   st.one_of(st.none(), st.sampled_from(["time", "cost"]), st.integers(1, 3)),
                   st.sampled_from([None, "min", "max"])),
         st.builds(A.SteadyOp, inner),
-        st.builds(A.Filter, st.sampled_from(A.FILTER_OPS), inner, st.one_of(st.none(), inner)),
+        st.builds(A.Filter, st.sampled_from(A.FILTER_OPS), inner,
+                  st.one_of(st.none(), inner)),
     )
 
 
@@ -324,6 +326,7 @@ def test_source_name_in_errors():
     ("P=? [F a] || P=? [F b]", "conditional operator"),
     ("P=? [C<=5]", "reward path formulas"),
     ("Pmax=? [F^{rew{\"time\"}<=5} a]", "reward-bounded"),
+    ("P=? [F a]; P=? [F b]", "use parse_properties for several"),
 ])
 def test_friendly_hints(text, fragment):
     _e, msg = _err(text)
@@ -525,3 +528,23 @@ def test_benchmark_property_files(path):
     pf = parse_properties(text, source=path.name)
     for prop in pf:
         assert parse_property(str(prop.node)) == prop.node
+
+
+def test_node_types_cover_the_ast_module():
+    concrete = {obj for obj in vars(A).values()
+                if isinstance(obj, type) and issubclass(obj, A.Node)
+                and obj.__module__ == A.__name__ and not obj.__name__.startswith("_")
+                and obj not in (A.Node, A.Expr, A.PathFormula)}
+    assert concrete == set(A.NODE_TYPES)
+
+
+def test_doctests_of_the_pctl_modules():
+    import doctest
+
+    import mcadas.pctl
+    import mcadas.pctl.ast
+    import mcadas.pctl.expr
+    import mcadas.pctl.parser
+    for mod in (mcadas.pctl, mcadas.pctl.ast, mcadas.pctl.expr, mcadas.pctl.parser):
+        result = doctest.testmod(mod, verbose=False)
+        assert result.failed == 0, mod.__name__

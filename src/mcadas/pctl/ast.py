@@ -39,7 +39,7 @@ __all__ = [
     "Cumulative", "Instantaneous", "LongRun",
     "NamedProperty", "ConstDecl", "PropertyFile",
     "BOOL_OPS", "COMPARISON_OPS", "ARITH_OPS", "FUNCTIONS", "FILTER_OPS",
-    "children", "iter_nodes", "substitute", "is_path_formula", "literal",
+    "children", "iter_nodes", "substitute", "is_path_formula", "literal", "NODE_TYPES",
 ]
 
 #: binary boolean operators (operands and result bool)
@@ -668,13 +668,18 @@ def substitute(node: Node, mapping: Mapping[str, Node | object], *, labels: bool
     return go(node)
 
 
-_PATH_TYPES = (PathFormula,)
 
 
 def is_path_formula(node: Node) -> bool:
     """True for path formulas (the contents of ``P[...]`` / ``R[...]``)."""
     return isinstance(node, PathFormula)
 
+
+#: every concrete node class the parser can produce (for "every node has a handler" tests)
+NODE_TYPES = (BoolLiteral, IntLiteral, RealLiteral, Ident, Label, Not, Neg, BinOp, Ite, Func,
+              Bound, StepBound, ProbOp, RewardOp, SteadyOp, Filter, Multi, Next, Eventually,
+              Globally, Until, WeakUntil, Release, Conditional, Cumulative, Instantaneous,
+              LongRun)
 
 StateFormula = Expr
 AnyNode = Union[Expr, PathFormula, Bound, StepBound]

@@ -20,7 +20,6 @@ from . import ast as A
 
 __all__ = ["evaluate", "evaluate_constant"]
 
-Value = np.ndarray  # bool, int64 or float64; 0-d for per-model constants
 
 
 def _kind(v: np.ndarray) -> str:
@@ -114,8 +113,9 @@ def _need(v: np.ndarray, kind: str, node: A.Node, what: str) -> np.ndarray:
     ok = (k == "bool") if kind == "bool" else (k != "bool")
     if not ok:
         want = "a boolean" if kind == "bool" else "a number"
+        got = {"bool": "boolean", "int": "an int", "double": "a double"}[k]
         raise PropertyError(f"type error: {what} needs {want}, but '{_describe(node)}' is "
-                            f"{'boolean' if k == 'bool' else 'an ' + k if k == 'int' else 'a ' + k}")
+                            f"{got}")
     return v
 
 

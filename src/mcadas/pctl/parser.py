@@ -412,8 +412,8 @@ def _hint(text: str, pos: int, tok: str, expected: set[str]) -> str | None:
         return "unbalanced parentheses: this ')' has no matching '('"
     if after.startswith("]") and text[:pos].count("[") <= text[:pos].count("]"):
         return "unbalanced brackets: this ']' has no matching '['"
-    if re.match(r"(min|max)\b", after) and re.search(r"\b[PR]\s*$", before):
-        return None
+    if expected and expected <= {"_SEMI", "$END"} and tok != "$END":
+        return "only one property is expected here; use parse_properties for several"
     return None
 
 
