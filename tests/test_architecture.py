@@ -1,0 +1,100 @@
+"""The layering of design/architecture.md, read from the imports with the ast module:
+models <- engine <- pctl <- results/api <- cli; the core never imports the domain; lark lives
+in one module; optional packages are imported lazily."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "mcadas"
+
+
+def _modules():
+    for path in sorted(SRC.rglob("*.py")):
+        rel = path.relative_to(SRC).with_suffix("")
+        yield ".".join(("mcadas",) + rel.parts).removesuffix(".__init__"), path
+
+
+def _imports(path: Path, module: str, top_level_only: bool = False):
+    """Absolute names of the modules imported by a file (relative imports resolved)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    pkg = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    nodes = tree.body if top_level_only else ast.walk(tree)
+    out = set()
+    for node in nodes:
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")
+                base = base[:len(base) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module
+            out.add(name)
+            for a in node.names:
+                out.add(f"{name}.{a.name}")
+    return out
+
+
+ALLOWED = {
+    # layer prefix: mcadas modules it may import
+    "mcadas.models": {"mcadas.models", "mcadas.errors"},
+    "mcadas.engine": {"mcadas.engine", "mcadas.models", "mcadas.errors"},
+    "mcadas.pctl": {"mcadas.pctl", "mcadas.engine", "mcadas.models", "mcadas.errors",
+                    "mcadas.results"},
+    "mcadas.results": {"mcadas.results"},
+    "mcadas.errors": set(),
+    "mcadas.progress": set(),
+}
+BUILDERS = ["mcadas.adas.tables", "mcadas.adas.driver", "mcadas.adas.assist",
+            "mcadas.adas.scenario"]
+
+
+def _mcadas_imports(path, module, **kw):
+    return {i for i in _imports(path, module, **kw) if i.startswith("mcadas")}
+
+
+@pytest.mark.parametrize("module,path", list(_modules()), ids=lambda x: str(x))
+def test_layering(module, path):
+    imports = _mcadas_imports(path, module)
+    for layer, allowed in ALLOWED.items():
+        if module == layer or module.startswith(layer + "."):
+            bad = [i for i in imports if not any(i == a or i.startswith(a + ".")
+                                                 for a in allowed)
+                   and i != "mcadas"]
+            assert not bad, f"{module} imports {bad}, outside its layer"
+    if not module.startswith(("mcadas.adas", "mcadas.cli")) and module != "mcadas":
+        assert not [i for i in imports if i.startswith("mcadas.adas")], \
+            f"core module {module} imports the domain"
+    if module in BUILDERS:
+        bad = [i for i in imports if not i.startswith(("mcadas.models", "mcadas.errors",
+                                                       "mcadas.adas", "mcadas.progress"))]
+        assert not bad, f"model builder {module} imports {bad}"
+
+
+def test_lark_only_in_the_parser():
+    users = [m for m, p in _modules() if any(i.split(".")[0] == "lark"
+                                             for i in _imports(p, m))]
+    assert users == ["mcadas.pctl.parser"]
+
+
+@pytest.mark.parametrize("module,path", list(_modules()), ids=lambda x: str(x))
+def test_optional_packages_are_imported_lazily(module, path):
+    top = {i.split(".")[0] for i in _imports(path, module, top_level_only=True)}
+    assert not top & {"matplotlib", "dask", "distributed", "pandas", "stormpy", "tqdm"}, \
+        f"{module} imports an optional package at module level"
+
+
+def test_runtime_dependencies_are_the_four():
+    third_party = set()
+    for m, p in _modules():
+        for i in _imports(p, m):
+            root = i.split(".")[0]
+            third_party.add(root)
+    import sys
+    stdlib = set(sys.stdlib_module_names)
+    extra = third_party - stdlib - {"mcadas", "numpy", "scipy", "lark", "networkx",
+                                    "matplotlib", "dask", "distributed", "pandas", "mpl_toolkits"}
+    assert not extra, f"unexpected dependencies: {sorted(extra)}"
