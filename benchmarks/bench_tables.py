@@ -82,8 +82,10 @@ def agreement(sims, pub, runs):
         print(f"--- reference spread, seed 0 - seed 1 (same simulator): Acc? {_q(diff)}")
         for lane in (1, 2):
             m = ((a["crash"][lane - 1] < 1) & (b["crash"][lane - 1] < 1)).ravel()
-            dd = (a["dx"][lane - 1] - b["dx"][lane - 1]).ravel()[m]
-            print(f"  delta_x1 lane {lane}: {_q(dd)}")
+            dd = (a["dx"][lane - 1] - b["dx"][lane - 1]).ravel()
+            lo = ((a["crash"][lane - 1] <= 0.5) & (b["crash"][lane - 1] <= 0.5)).ravel()
+            print(f"  delta_x1 lane {lane} (both Acc?<1): {_q(dd[m])}")
+            print(f"  delta_x1 lane {lane} (both Acc?<=0.5): {_q(dd[lo])}")
 
 
 def main(argv=None):
