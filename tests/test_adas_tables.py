@@ -353,6 +353,9 @@ def test_loop_guard_and_step_limit():
     p = LaneChangeParams(x_max=20.0)
     r = simulate_lane_changes(1, 40, 30, 15, runs=3, seed=0, params=p)
     assert r.mean_duration[0] == 1.0  # one step of 0.5 s, then the coasting half step
+    # degenerate: the return manoeuvre starts beyond x_max -> no step at all, no crash
+    r = simulate_lane_changes(2, 30, 20, 20, runs=3, seed=0, params=LaneChangeParams(x_max=10))
+    assert r.dt[0] == 0 and r.crash[0] == 0 and r.dx[0] == -30
     p = LaneChangeParams(tol=-1.0, x_max=1e12, max_steps=5)  # never completes
     with pytest.raises(NumericalError, match="max_steps"):
         simulate_lane_changes(1, 40, 30, 15, runs=2, seed=0, params=p)

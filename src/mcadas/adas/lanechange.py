@@ -340,10 +340,14 @@ def _aggregate(o_lane, d, vi1, vi2, runs, coll, vxf, kfin, sx, p):
     any_ok = ok.any(axis=1)
     A = S[:, [[0, 1, 2], [1, 2, 3], [2, 3, 4]]]                  # (m, 3, 3)
     est = np.full(m, np.nan)
-    if any_ok.any():
-        c = np.linalg.solve(A[any_ok], T[any_ok][:, :, None])[:, :, 0]
-        te = delta_t[any_ok]
-        est[any_ok] = c[:, 0] + c[:, 1] * te + c[:, 2] * te * te
+    # fewer than 3 distinct sample times (only with a degenerate x_max): minimum-norm fit
+    k_ok = np.where(ok, K, -1).max(axis=1)
+    for rows, solver in ((any_ok & (k_ok >= 2), np.linalg.solve),
+                         (any_ok & (k_ok < 2), lambda a, b: np.linalg.pinv(a) @ b)):
+        if rows.any():
+            c = solver(A[rows], T[rows][:, :, None])[:, :, 0]
+            te = delta_t[rows]
+            est[rows] = c[:, 0] + c[:, 1] * te + c[:, 2] * te * te
     est_x = np.where(any_ok, round_half_away(np.nan_to_num(est)), 0.0)
     lane1 = o_lane == 1
     dx = np.where(lane1, round_half_away(est_x), round_half_away(est_x - d))
@@ -384,8 +388,8 @@ def simulate_lane_changes(o_lane, d, vi1, vi2, gains=HUMAN_GAINS[0], *, runs: in
     stream : int, optional
         Independent random stream number for the same seed (default 0).
     chunk_runs : int, optional
-        Upper bound on the number of runs simulated at once (memory; about 250 bytes each).
-        Does not change the results.
+        Upper bound on the number of runs simulated at once (memory: about 400 bytes each;
+        at least one block of 64 rows is simulated at once).  Does not change the results.
     progress : bool, None or mcadas.progress.Progress, optional
         Progress bar over rows (``None``: only on a terminal; default off).
 
