@@ -82,7 +82,9 @@ def read_drn(path, *, fix_deadlocks: bool = True,
     ends = np.concatenate([nl, [len(x)]])
     if starts[-1] == len(x):
         starts, ends = starts[:-1], ends[:-1]
-    xp = np.concatenate([x, [10]])
+    xp = np.empty(len(x) + 1, np.uint8)  # with a sentinel newline
+    xp[:-1] = x
+    xp[-1] = 10
     first = xp[starts]
     # skip indentation (a few vectorised steps)
     pos = starts.copy()
