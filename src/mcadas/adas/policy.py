@@ -1,0 +1,343 @@
+"""Policies of the ADAS MDP as tables people can read, and how often each intervention is used.
+
+A :class:`Policy` wraps a memoryless deterministic scheduler of a human + ADAS MDP together with
+the per-state values of the property it optimises.  It answers three questions:
+
+* *What does the ADAS do?*  :meth:`Policy.table` lists every **decision state** (a state with
+  more than one choice) that is reachable from the initial state under the policy, with its
+  state variables, the chosen action label, the value at the state and the one-step look-ahead
+  value of every alternative; :meth:`Policy.to_csv` writes it (atomically).
+* *How often?*  :meth:`Policy.expected_visits` solves for the expected number of visits of every
+  state of the induced DTMC; :meth:`Policy.usage` aggregates it over the decision states by action
+  label: the expected number of times per run the ADAS plays each action.
+* *Is it right?*  :meth:`Policy.induced_dtmc` is the chain to re-check the property on.
+
+>>> import mcadas
+>>> from mcadas.models.model import Mdp
+>>> # state 0: a risky choice (crash with 0.5) or a safe one (0.1); 1 = crash, 2 = home
+>>> m = Mdp.from_arrays(3, [0, 0, 1, 2], [0, 0, 1, 1, 2, 3], [1, 2, 1, 2, 1, 2],
+...                     [0.5, 0.5, 0.1, 0.9, 1.0, 1.0], initial_states=[0],
+...                     labels={"crash": [1]},
+...                     action_labels=["risky", "safe", "deadlock", "deadlock"])
+>>> r = mcadas.check(m, "Pmin=? [F crash]", scheduler=True)
+>>> pol = Policy.from_result(m, r)
+>>> pol.action(0), pol.decision_states().tolist()
+('safe', [0])
+>>> pol.usage()[0]["action"], pol.usage()[0]["expected_uses"]
+('safe', 1.0)
+>>> print(pol.to_csv(), end="")
+state,action,value,visits,alternatives
+0,safe,0.1,1,risky=0.5;safe=0.1
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+from scipy.sparse.linalg import spsolve
+
+from ..errors import UserError
+from ..models.scheduler import Scheduler
+
+__all__ = ["Policy", "NO_INTERVENTION", "intervention_kind"]
+
+#: action labels that leave the human alone (the ADAS's "do nothing" options)
+NO_INTERVENTION = frozenset({"drive", "deadlock", "accel+0", "steer_C1", "suggest_continue"})
+
+
+def intervention_kind(label: str) -> str:
+    """``suggest``, ``accel``, ``steer`` or ``none`` for an action label."""
+    label = str(label)
+    for kind in ("suggest", "accel", "steer"):
+        if label.startswith(kind):
+            return kind
+    return "none"
+
+
+_property = property
+
+
+@dataclass(frozen=True, eq=False)
+class Policy:
+    """A memoryless deterministic policy of an MDP with the values it achieves.
+
+    Parameters
+    ----------
+    model : Mdp
+        The MDP (with ``action_labels`` and ``valuations``, as built by
+        :func:`mcadas.adas.build_adas_mdp`).
+    choices : array of int
+        Local choice index per state (``Scheduler.choices``).
+    values : array of float
+        The optimal value of the property at every state.
+    property : str
+        The property the policy optimises (for display).
+    """
+
+    model: object
+    choices: np.ndarray
+    values: np.ndarray
+    property: str = ""
+
+    def __post_init__(self):
+        ch = np.asarray(self.choices.choices if isinstance(self.choices, Scheduler)
+                        else self.choices, dtype=np.int64)
+        n = self.model.n_states
+        if ch.shape != (n,):
+            raise ValueError(f"choices has {ch.size} entries, expected {n}")
+        counts = np.diff(self.model.group_starts)
+        if ((ch < 0) | (ch >= counts)).any():
+            s = int(np.flatnonzero((ch < 0) | (ch >= counts))[0])
+            raise ValueError(f"choice {int(ch[s])} at state {s}, which has {int(counts[s])}")
+        vals = np.asarray(self.values, dtype=float)
+        if vals.shape != (n,):
+            raise ValueError(f"values has {vals.size} entries, expected {n}")
+        ch.flags.writeable = False
+        object.__setattr__(self, "choices", ch)
+        object.__setattr__(self, "values", vals)
+
+    @classmethod
+    def from_result(cls, model, result) -> "Policy":
+        """The policy of a :class:`~mcadas.results.CheckResult` checked with ``scheduler=True``."""
+        sched = result.scheduler
+        if sched is None:
+            raise UserError("the result carries no scheduler; check with scheduler=True")
+        if not isinstance(sched, Scheduler):
+            raise UserError("the optimal scheduler of this property depends on the step count "
+                            "(a step-bounded query); only memoryless policies can be tabulated")
+        return cls(model, sched.choices, np.asarray(result.values, float), result.property)
+
+    # ------------------------------------------------------------------ basic views
+    @_property
+    def scheduler(self) -> Scheduler:
+        return Scheduler(self.choices)
+
+    @_property
+    def rows(self) -> np.ndarray:
+        """The row (choice) played in each state."""
+        return self.model.group_starts[:-1] + self.choices
+
+    @_property
+    def actions(self) -> np.ndarray:
+        """The action label played in each state (object array of str)."""
+        labels = self.model.action_labels
+        if labels is None:
+            return np.array([f"choice {c}" for c in self.choices], dtype=object)
+        return labels[self.rows]
+
+    def action(self, state: int) -> str:
+        return str(self.actions[state])
+
+    def induced_dtmc(self):
+        """The DTMC the MDP becomes under this policy."""
+        return self.model.induced_dtmc(self.scheduler)
+
+    @_property
+    def decision_mask(self) -> np.ndarray:
+        """States with more than one choice."""
+        return np.diff(self.model.group_starts) > 1
+
+    def reachable(self) -> np.ndarray:
+        """Boolean mask of the states reachable from the initial states under the policy."""
+        cache = self.__dict__.get("_reach")
+        if cache is None:
+            P = self.model.transitions[self.rows]
+            n = P.shape[0]
+            init = self.model.initial_states
+            # one virtual source linked to every initial state, then one BFS
+            src = sp.csr_matrix((np.ones(init.size), (np.zeros(init.size, np.int64), init)),
+                                shape=(1, n))
+            G = sp.bmat([[sp.csr_matrix((1, 1)), src], [sp.csr_matrix((n, 1)), P]],
+                        format="csr")
+            order = csgraph.breadth_first_order(G, 0, directed=True, return_predecessors=False)
+            cache = np.zeros(n, bool)
+            cache[order[order > 0] - 1] = True
+            object.__setattr__(self, "_reach", cache)
+        return cache
+
+    def decision_states(self) -> np.ndarray:
+        """Ids of the reachable decision states, ascending (BFS order = time order)."""
+        return np.flatnonzero(self.decision_mask & self.reachable())
+
+    def choice_values(self, states=None) -> list[np.ndarray]:
+        """One-step look-ahead value ``sum_s' P(s, c, s') V(s')`` of every choice ``c``.
+
+        For a state that is not itself a target this is the value the property would have if
+        the ADAS played ``c`` once and then followed the policy.
+        """
+        states = self.decision_states() if states is None else np.asarray(states, np.int64)
+        rv = self.model.transitions @ self.values
+        gs = self.model.group_starts
+        return [rv[gs[s]:gs[s + 1]] for s in states]
+
+    # ------------------------------------------------------------------ visits and usage
+    def expected_visits(self) -> np.ndarray:
+        """Expected number of visits of each state in a run from the initial state(s).
+
+        Solves ``y = y0 + Q^T y`` on the induced DTMC, where ``Q`` is the transition matrix with
+        the rows of its bottom strongly connected components (the absorbing states) removed; a
+        state in a bottom component therefore gets the probability of entering it rather than
+        an infinite count.  With several initial states the run starts in each with equal
+        probability.
+        """
+        cache = self.__dict__.get("_visits")
+        if cache is not None:
+            return cache
+        P = self.model.transitions[self.rows].tocsr()
+        n = P.shape[0]
+        bottom = _bottom_states(P)
+        Q = sp.diags((~bottom).astype(float)) @ P
+        y0 = np.zeros(n)
+        init = self.model.initial_states
+        y0[init] = 1.0 / init.size
+        A = (sp.identity(n, format="csc") - Q.T.tocsc())
+        y = spsolve(A, y0)
+        y = np.where(np.abs(y) < 1e-15, 0.0, y)
+        object.__setattr__(self, "_visits", y)
+        return y
+
+    def usage(self) -> list[dict]:
+        """How often each action is played at the decision states along a run.
+
+        Returns
+        -------
+        list of dict
+            One entry per action label used at some reachable decision state, most used first:
+            ``action``, ``kind`` (suggest/accel/steer/none), ``intervenes`` (False for the
+            do-nothing options ``accel+0``, ``steer_C1``, ``suggest_continue``),
+            ``expected_uses`` (expected number of times per run) and ``states`` (number of
+            reachable decision states where it is chosen).
+        """
+        ds = self.decision_states()
+        visits = self.expected_visits()[ds]
+        acts = self.actions[ds].astype(str)
+        names, inv = np.unique(acts, return_inverse=True)
+        uses = np.bincount(inv, weights=visits, minlength=names.size)
+        counts = np.bincount(inv, minlength=names.size)
+        out = [{"action": str(a), "kind": intervention_kind(a),
+                "intervenes": str(a) not in NO_INTERVENTION,
+                "expected_uses": float(u), "states": int(c)}
+               for a, u, c in zip(names, uses, counts)]
+        out.sort(key=lambda d: (-d["expected_uses"], d["action"]))
+        return out
+
+    def summary(self) -> dict:
+        """Counts for reports: decision states (all, reachable) and the usage list."""
+        return {"decision_states": int(self.decision_mask.sum()),
+                "reachable_decision_states": int(self.decision_states().size),
+                "expected_interventions": float(sum(u["expected_uses"] for u in self.usage()
+                                                    if u["intervenes"])),
+                "usage": self.usage()}
+
+    # ------------------------------------------------------------------ the table
+    def table(self) -> dict[str, np.ndarray]:
+        """The policy table as columns (one row per reachable decision state).
+
+        Columns: ``state`` (id), the model's state variables in order, ``action`` (the chosen
+        label), ``value`` (the optimal value at the state), ``visits`` (expected visits per
+        run) and ``alternatives`` (``label=value`` of every choice, ``;``-separated, in choice
+        order; the value of a choice is its one-step look-ahead value).
+        """
+        ds = self.decision_states()
+        cols: dict[str, np.ndarray] = {"state": ds}
+        val = self.model.valuations
+        if val is not None:
+            for name in val.names:
+                cols[name] = val[name][ds]
+        cols["action"] = self.actions[ds].astype(str)
+        cols["value"] = self.values[ds]
+        cols["visits"] = self.expected_visits()[ds]
+        labels = self.model.action_labels
+        gs = self.model.group_starts
+        alts = []
+        for s, cv in zip(ds, self.choice_values(ds)):
+            names = (labels[gs[s]:gs[s + 1]] if labels is not None
+                     else [f"choice {i}" for i in range(cv.size)])
+            alts.append(";".join(f"{a}={v:.10g}" for a, v in zip(names, cv)))
+        cols["alternatives"] = np.array(alts, dtype=object)
+        return cols
+
+    def rows_as_dicts(self) -> list[dict]:
+        """:meth:`table` as one dict per row (plain Python values)."""
+        cols = self.table()
+        keys = list(cols)
+        n = len(cols["state"])
+        return [{k: _plain(cols[k][i]) for k in keys} for i in range(n)]
+
+    def to_csv(self, path=None) -> str:
+        """Write the table as CSV (atomically, if ``path`` is given) and return the text."""
+        cols = self.table()
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        keys = list(cols)
+        w.writerow(keys)
+        n = len(cols["state"])
+        fmt = {k: (_fmt_float if np.asarray(cols[k]).dtype.kind == "f" else _fmt_plain)
+               for k in keys}
+        for i in range(n):
+            w.writerow([fmt[k](cols[k][i]) for k in keys])
+        text = buf.getvalue()
+        if path is not None:
+            _write_atomic(Path(path), text)
+        return text
+
+    def __repr__(self) -> str:
+        return (f"Policy({self.property!r}: {self.decision_states().size} reachable decision "
+                f"states of {int(self.decision_mask.sum())})")
+
+
+def _bottom_states(P: sp.csr_matrix) -> np.ndarray:
+    """States in bottom SCCs (no transition leaves their component)."""
+    n = P.shape[0]
+    self_loop = np.zeros(n, bool)
+    diag = P.diagonal()
+    self_loop[diag >= 1.0 - 1e-12] = True
+    # fast path: the ADAS models are acyclic apart from absorbing self-loops
+    off = P - sp.diags(diag)
+    off.eliminate_zeros()
+    ncomp, lab = csgraph.connected_components(off, directed=True, connection="strong")
+    if ncomp == n:
+        return self_loop | (np.diff(P.indptr) == 0)
+    coo = P.tocoo()
+    leaving = lab[coo.row] != lab[coo.col]
+    comp_leaves = np.zeros(ncomp, bool)
+    comp_leaves[lab[coo.row[leaving]]] = True
+    return ~comp_leaves[lab]
+
+
+def _plain(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _fmt_float(v) -> str:
+    return format(float(v), ".10g")
+
+
+def _fmt_plain(v) -> str:
+    v = _plain(v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True) if str(path.parent) not in ("", ".") else None
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent) or ".", prefix=f".{path.name}.",
+                               suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,307 @@
+"""Verification of the human driver and synthesis of a correct-by-construction ADAS.
+
+* :func:`verify` builds the human-vehicle DTMC of a scenario and checks a property on it
+  (default the safety query ``P=? [F crash]``).
+* :func:`synthesize` builds the human + ADAS MDP, computes the optimal value of a ``Pmin``/``Pmax``
+  query (default ``Pmin=? [F crash]``, the paper's safest ADAS), extracts an optimal memoryless
+  policy (:class:`~mcadas.adas.policy.Policy`) and, for comparison, checks the same query on the
+  human chain alone.
+
+Both accept the named properties of :mod:`mcadas.adas.properties` (``"safety"``,
+``"liveness:21"``, ``"paper-liveness:21"`` ...) as well as PCTL text.
+
+>>> import numpy as np
+>>> from mcadas.adas import Scenario, Tables
+>>> from mcadas.adas.tables import AccTable, ControlTable, DmTable
+>>> shape = (2, 3, 43, 20, 20)
+>>> crash = np.full(shape, 0.5); crash[:, 1:] = 0.05   # C2 and C3 are much safer
+>>> tables = Tables(ControlTable(crash, np.full(shape, 150), np.full(shape, 30),
+...                              np.full(shape, 6)),
+...                 AccTable(np.ones((80, 20), np.int64)),
+...                 DmTable(np.full((3, 80, 20), 0.5), np.full((3, 80), 0.5)))
+>>> res = synthesize(Scenario("average", 25, 15, 50), tables)
+>>> res.value < res.human_value
+True
+>>> abs(res.recheck() - res.value) < 1e-9    # the policy achieves the optimum
+True
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from ..errors import UnsupportedError
+from ..pctl import ast as A
+from ..pctl.parser import parse_property
+from .assist import Interventions, build_adas_mdp
+from .driver import build_human_dtmc
+from .policy import Policy
+from .properties import for_human, resolve
+from .scenario import Scenario
+from .tables import Tables
+
+__all__ = ["VerifyResult", "SynthesisResult", "verify", "synthesize"]
+
+
+def _api():
+    from .. import api  # the application layer may use the facade, like the CLI does
+
+    return api
+
+
+@dataclass(frozen=True, eq=False)
+class VerifyResult:
+    """The result of :func:`verify`.
+
+    Attributes
+    ----------
+    scenario, property
+        What was checked (``property`` is the PCTL text after resolving a name).
+    value
+        The probability at the initial state.
+    result
+        The full :class:`~mcadas.results.CheckResult` (per-state values, bounds, accuracy).
+    model
+        The human DTMC.
+    build_s, solve_s
+        Wall-clock seconds for building the chain and checking the property.
+    tables
+        Where the tables came from (``Tables.source``).
+    """
+
+    scenario: Scenario
+    property: str
+    value: float
+    result: object
+    model: object
+    build_s: float
+    solve_s: float
+    tables: str = ""
+
+    @property
+    def states(self) -> int:
+        return self.model.n_states
+
+    @property
+    def transitions(self) -> int:
+        return self.model.n_transitions
+
+    @property
+    def time_s(self) -> float:
+        return self.build_s + self.solve_s
+
+    def to_json(self) -> dict:
+        r = self.result
+        return {"scenario": list(self.scenario.as_tuple()), "driver": self.scenario.driver_name,
+                "system": "human", "property": self.property, "value": _num(self.value),
+                "accuracy": r.accuracy, "lower": _num(r.value_lower),
+                "upper": _num(r.value_upper), "method": r.method,
+                "states": self.states, "transitions": self.transitions,
+                "build_s": round(self.build_s, 6), "solve_s": round(self.solve_s, 6),
+                "time_s": round(self.time_s, 6), "tables": self.tables}
+
+    def __repr__(self) -> str:
+        return (f"VerifyResult({self.scenario}, {self.property!r}: {self.result.summary()}, "
+                f"{self.states} states)")
+
+
+@dataclass(frozen=True, eq=False)
+class SynthesisResult:
+    """The result of :func:`synthesize`.
+
+    Attributes
+    ----------
+    scenario, property, interventions
+        What was synthesised.
+    value
+        The optimal value (``Pmin``/``Pmax``) at the initial state of the ADAS MDP.
+    human_value
+        The same query (``P`` instead of ``Pmin``/``Pmax``) on the human chain alone, or
+        ``None`` when not computed.
+    result, human_result
+        The :class:`~mcadas.results.CheckResult` of each.
+    model, human_model
+        The MDP and the human DTMC.
+    policy
+        The optimal memoryless policy (:class:`~mcadas.adas.policy.Policy`).
+    build_s, solve_s, human_s
+        Seconds to build the MDP, to solve it (with the scheduler) and for the whole human
+        check (build + solve).
+    """
+
+    scenario: Scenario
+    property: str
+    interventions: Interventions
+    value: float
+    human_value: float | None
+    result: object
+    human_result: object | None
+    model: object
+    human_model: object | None
+    policy: Policy
+    build_s: float
+    solve_s: float
+    human_s: float = 0.0
+    tables: str = ""
+    human_tables: str = ""
+    _notes: tuple = field(default_factory=tuple)
+
+    @property
+    def states(self) -> int:
+        return self.model.n_states
+
+    @property
+    def choices(self) -> int:
+        return self.model.n_choices
+
+    @property
+    def transitions(self) -> int:
+        return self.model.n_transitions
+
+    @property
+    def time_s(self) -> float:
+        return self.build_s + self.solve_s + self.human_s
+
+    def recheck(self) -> float:
+        """The property (as ``P=?``) on the DTMC induced by the policy: equals :attr:`value`."""
+        r = _api().check(self.policy.induced_dtmc(), for_human(self.property))
+        return float(r.value)
+
+    def to_json(self, *, usage: bool = True) -> dict:
+        r = self.result
+        out = {"scenario": list(self.scenario.as_tuple()), "driver": self.scenario.driver_name,
+               "system": "adas", "property": self.property,
+               "human_property": None if self.human_result is None
+               else self.human_result.property,
+               "value": _num(self.value), "accuracy": r.accuracy,
+               "lower": _num(r.value_lower), "upper": _num(r.value_upper), "method": r.method,
+               "human_value": _num(self.human_value),
+               "states": self.states, "choices": self.choices,
+               "transitions": self.transitions,
+               "human_states": None if self.human_model is None else self.human_model.n_states,
+               "human_transitions": None if self.human_model is None
+               else self.human_model.n_transitions,
+               "interventions": {"suggest": self.interventions.suggest,
+                                 "accel": self.interventions.accel,
+                                 "steer": self.interventions.steer,
+                                 "gamma": self.interventions.gamma},
+               "build_s": round(self.build_s, 6), "solve_s": round(self.solve_s, 6),
+               "human_s": round(self.human_s, 6), "time_s": round(self.time_s, 6),
+               "tables": self.tables, "human_tables": self.human_tables}
+        if usage:
+            out["policy"] = self.policy.summary()
+        return out
+
+    def __repr__(self) -> str:
+        hv = "-" if self.human_value is None else f"{self.human_value:.10g}"
+        return (f"SynthesisResult({self.scenario}, {self.property!r}: {self.result.summary()}; "
+                f"human {hv}; {self.states} states, {self.choices} choices)")
+
+
+def _num(v):
+    return None if v is None else float(v)
+
+
+def _check_inputs(scenario, tables):
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be a mcadas.adas.Scenario, got {type(scenario).__name__}")
+    if not isinstance(tables, Tables):
+        raise TypeError(f"tables must be a mcadas.adas.Tables (see get_tables), "
+                        f"got {type(tables).__name__}")
+
+
+def verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]", *,
+           end_absorbing: bool = False, env=None) -> VerifyResult:
+    """Check a property of the human driver alone (the DTMC M_h of SPEC.md section 5).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    tables : Tables
+        Published tables (:func:`mcadas.adas.load_tables`) or mcadas's own
+        (:func:`mcadas.adas.get_tables`); of a 3-gain-set table only the C1 rows are used.
+    prop : str
+        PCTL text or a property name (``"safety"``, ``"liveness:21"`` ...).  ``Pmin``/``Pmax``
+        are accepted and mean ``P`` (a DTMC has nothing to optimise).
+    end_absorbing : bool
+        Make ``x = length`` absorbing (see :func:`~mcadas.adas.build_human_dtmc`).
+    env : SolverEnv, optional
+        Solver settings.
+
+    Returns
+    -------
+    VerifyResult
+    """
+    _check_inputs(scenario, tables)
+    text = resolve(prop, system="human", scenario=scenario)
+    node = for_human(parse_property(text))
+    t0 = time.perf_counter()
+    model = build_human_dtmc(scenario, tables, end_absorbing=end_absorbing)
+    t1 = time.perf_counter()
+    r = _api().check(model, node, env=env)
+    t2 = time.perf_counter()
+    value = r.value if isinstance(r.value, (bool, tuple)) else float(r.value)
+    return VerifyResult(scenario, r.property, value, r, model, t1 - t0, t2 - t1,
+                        getattr(tables, "source", ""))
+
+
+def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]",
+               interventions: Interventions | None = None, human_tables: Tables | None = None,
+               *, human: bool = True, env=None) -> SynthesisResult:
+    """Synthesise the optimal ADAS for a scenario: build, check, extract the policy.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    tables : Tables
+        Tables of the MDP; with active steering the control table needs the 3 gain sets.
+    prop : str
+        A ``Pmin=?``/``Pmax=?`` query or a property name (``"safety"`` = ``Pmin=? [F crash]``,
+        ``"liveness:T"`` = ``Pmax=? [F x=500 & t<T]``, ``"paper-liveness:T"`` =
+        ``Pmax=? [!crash U (x=500 & t<=T)]``, ``"completeness"``).
+    interventions : Interventions, optional
+        What the ADAS may do (default: everything, gamma 0.1).
+    human_tables : Tables, optional
+        Tables of the human chain used for :attr:`SynthesisResult.human_value` (default:
+        ``tables``, whose C1 rows are the human's own lane changes).
+    human : bool
+        Compute the human comparison value (default True).
+    env : SolverEnv, optional
+
+    Returns
+    -------
+    SynthesisResult
+
+    Raises
+    ------
+    UnsupportedError
+        For a query that is not ``Pmin=?``/``Pmax=?`` (``P>=0.5 [...]``, ``P=?``, rewards), or
+        whose optimal policy is not memoryless (step-bounded ``F<=k``).
+    """
+    _check_inputs(scenario, tables)
+    if human_tables is not None and not isinstance(human_tables, Tables):
+        raise TypeError(f"human_tables must be a Tables, got {type(human_tables).__name__}")
+    iv = Interventions() if interventions is None else interventions
+    text = resolve(prop, system="adas", scenario=scenario)
+    node = parse_property(text)
+    if not (isinstance(node, A.ProbOp) and node.opt in ("min", "max") and node.bound is None):
+        raise UnsupportedError(
+            f"synthesis needs a Pmin=? or Pmax=? query, got {text!r} (e.g. 'Pmin=? [F crash]' "
+            f"or 'Pmax=? [F x=500 & t<21]')")
+    t0 = time.perf_counter()
+    model = build_adas_mdp(scenario, tables, iv)
+    t1 = time.perf_counter()
+    r = _api().check(model, node, env=env, scheduler=True)
+    policy = Policy.from_result(model, r)
+    t2 = time.perf_counter()
+    hr = hm = None
+    hv = None
+    hs = 0.0
+    ht = human_tables if human_tables is not None else tables
+    if human:
+        vr = verify(scenario, ht, for_human(node), env=env)
+        hr, hm, hv, hs = vr.result, vr.model, vr.value, vr.time_s
+    return SynthesisResult(scenario, r.property, iv, float(r.value), hv, r, hr, model, hm,
+                           policy, t1 - t0, t2 - t1, hs, getattr(tables, "source", ""),
+                           getattr(ht, "source", "") if human else "")
