@@ -1,8 +1,6 @@
 """File formats: npz, PRISM explicit, Storm DRN (reading, writing, errors)."""
 
 import re
-import zipfile
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +8,8 @@ import pytest
 import scipy.sparse as sp
 
 from mcadas import Dtmc, FormatError, Mdp, RewardModel, UserError, Valuations
-from mcadas.models.io import (example_path, load_model, read_drn, read_npz,
-                              read_prism_explicit, save_model, write_drn, write_npz,
-                              write_prism_explicit)
+from mcadas.models.io import (example_path, load_model, read_drn, read_npz, save_model,
+                              write_drn, write_npz, write_prism_explicit)
 
 EXPLICIT = "reference/cbc_adas/explicit"
 
