@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import UserError
 
-__all__ = ["Runs", "RunStats", "sample_runs"]
+__all__ = ["Runs", "RunStats", "sample_runs", "pick_run"]
 
 
 @dataclass(frozen=True)
@@ -208,3 +208,14 @@ def sample_runs(model, n_runs: int = 1000, *, policy=None, seed=None,
     truncated = np.zeros(n_runs, bool)
     truncated[live] = True
     return Runs(np.stack(cols, axis=1), lengths, chain, truncated)
+
+
+def pick_run(runs: Runs, *, crashed: bool | None = None) -> int:
+    """Index of the first run with the given outcome (``crashed=None``: the first run).
+
+    Falls back to run 0 if no run has that outcome.
+    """
+    if crashed is None:
+        return 0
+    hit = np.flatnonzero(runs.crashed == bool(crashed))
+    return int(hit[0]) if hit.size else 0

@@ -31,6 +31,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ..errors import UnsupportedError
 from ..pctl import ast as A
 from ..pctl.parser import parse_property
@@ -41,7 +43,8 @@ from .properties import for_human, resolve
 from .scenario import Scenario
 from .tables import Tables
 
-__all__ = ["VerifyResult", "SynthesisResult", "verify", "synthesize"]
+__all__ = ["VerifyResult", "SynthesisResult", "CaseStudy", "verify", "synthesize", "case_study_1",
+           "HEADLINE", "PUBLISHED"]
 
 
 def _api():
@@ -305,3 +308,76 @@ def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]
     return SynthesisResult(scenario, r.property, iv, float(r.value), hv, r, hr, model, hm,
                            policy, t1 - t0, t2 - t1, hs, getattr(tables, "source", ""),
                            getattr(ht, "source", "") if human else "")
+
+
+# ----------------------------------------------------------------------------- case study 1
+#: the paper's headline scenario S = (right, 0, 25, 50, 15): average driver, v0 = 25 m/s,
+#: lead car at x1 = 50 m driving 15 m/s
+HEADLINE = Scenario("average", 25, 15, 50)
+#: the paper's published crash probabilities at the headline scenario
+PUBLISHED = {"human": 0.489, "adas": 0.242}
+
+
+@dataclass(frozen=True, eq=False)
+class CaseStudy:
+    """The paper's Case Study 1 (:func:`case_study_1`): values, the synthesis, sampled runs."""
+
+    synthesis: SynthesisResult
+    human_runs: object
+    adas_runs: object
+    published: dict
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.synthesis.scenario
+
+    @property
+    def human_value(self) -> float:
+        return self.synthesis.human_value
+
+    @property
+    def adas_value(self) -> float:
+        return self.synthesis.value
+
+    def example_runs(self) -> list[tuple[str, dict]]:
+        """``(caption, trajectory)`` of a crashing human run and a crash-free assisted run, as
+        in the paper's Fig. 4 (chosen among the samples; each caption says how typical it is)."""
+        from .simulate import pick_run
+
+        out = []
+        for name, runs, crashed in (("Human driver alone", self.human_runs, True),
+                                    ("Human + ADAS (optimal Pmin policy)", self.adas_runs,
+                                     False)):
+            i = pick_run(runs, crashed=crashed)
+            rate = float(runs.crashed.mean())
+            out.append((f"{name} ({rate:.0%} of {runs.n_runs} sampled runs crash; "
+                        f"run {i + 1} shown)", runs.trajectory(i)))
+        return out
+
+
+def case_study_1(tables: Tables | None = None, *, human_tables: Tables | None = None,
+                 runs: int = 200, seed: int = 0, progress=None) -> CaseStudy:
+    """The paper's Case Study 1 at the headline scenario (average driver, 25 / 15 m/s, 50 m).
+
+    Parameters
+    ----------
+    tables : Tables, optional
+        Default: mcadas's own simulated tables (:func:`mcadas.adas.get_tables`, cached after
+        the first use); pass ``load_tables(".../adas_v5")`` for the published ones.
+    human_tables : Tables, optional
+        Tables of the human chain (default: the C1 rows of ``tables``); the published 0.489
+        comes from ``tables/human_final``.
+    runs, seed : int
+        Sampled runs of each system for the example figure.
+    """
+    if tables is None:
+        from . import get_tables
+
+        tables = get_tables(progress=progress)
+    from .simulate import sample_runs
+
+    res = synthesize(HEADLINE, tables, "Pmin=? [F crash]", human_tables=human_tables)
+    rng = np.random.default_rng(seed)
+    h = sample_runs(res.human_model, runs, seed=rng)
+    a = sample_runs(res.model, runs, policy=res.policy, seed=rng)
+    return CaseStudy(res, h, a, dict(PUBLISHED))

@@ -1,5 +1,359 @@
-"""``mcadas adas build|verify|synthesize|simulate`` (placeholder until implemented)."""
+"""``mcadas adas build|verify|synthesize|simulate``, and the paper's Case Study 1 when no
+subcommand is given.  Argument parsing and output formatting only; the work is done by
+:mod:`mcadas.adas.synthesis`, :mod:`mcadas.adas.simulate` and :mod:`mcadas.adas.plots`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..errors import UserError
+
+_INTERVENTIONS = ("suggest", "accel", "steer")
+_TABLES_HELP = ("directory with control_table.csv, acc_table.csv, dm_table.csv in the published "
+                "format (default: mcadas's own simulated tables, cached after the first use)")
+_PROPERTY_HELP = ("PCTL text or a name: safety, liveness:T (as coded, F x=500 & t<T), "
+                  "paper-liveness:T (!crash U (x=500 & t<=T)), completeness")
 
 
 def register(adas_parser, sub) -> None:
-    pass
+    # ---- no subcommand: Case Study 1
+    adas_parser.add_argument("-o", "--output", dest="cs_output", metavar="FIGURE.png",
+                             default="case_study_1.png",
+                             help="Case Study 1 figure (default: %(default)s in the current "
+                                  "directory)")
+    adas_parser.add_argument("--tables", dest="cs_tables", metavar="DIR", help=_TABLES_HELP)
+    adas_parser.add_argument("--human-tables", dest="cs_human_tables", metavar="DIR",
+                             help="tables of the human chain (default: the C1 rows of "
+                                  "--tables; the published 0.489 uses tables/human_final)")
+    adas_parser.add_argument("--runs", dest="cs_runs", type=_positive_int, default=200,
+                             help="sampled runs per system for the figure (default 200)")
+    adas_parser.add_argument("--seed", dest="cs_seed", type=int, default=0,
+                             help="random seed of the sampled runs (default 0)")
+    adas_parser.set_defaults(func=cmd_case_study)
+
+    # ---- build
+    b = sub.add_parser("build", help="build the human DTMC or the human+ADAS MDP of a "
+                                     "scenario and save it",
+                       description="Build the human-vehicle DTMC (default) or, with --assist, "
+                                   "the human+ADAS MDP, and write it as .npz, .tra (PRISM "
+                                   "explicit) or .drn (Storm).")
+    _scenario_args(b)
+    b.add_argument("--tables", metavar="DIR", help=_TABLES_HELP)
+    b.add_argument("--assist", nargs="?", const=",".join(_INTERVENTIONS), default=None,
+                   metavar="LIST", help="build the ADAS MDP with these interventions "
+                   "(comma-separated subset of suggest,accel,steer, or none; default all)")
+    b.add_argument("--gamma", type=float, default=0.1,
+                   help="probability that the driver follows a suggestion (default 0.1)")
+    b.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="output file: .npz, .tra or .drn")
+    b.set_defaults(func=cmd_build)
+
+    # ---- verify
+    v = sub.add_parser("verify", help="check a property of the human driver alone",
+                       description="Build the human-vehicle DTMC of a scenario and check a "
+                                   "property (default P=? [F crash]).")
+    _scenario_args(v)
+    v.add_argument("--property", "-p", default="P=? [F crash]", help=_PROPERTY_HELP)
+    v.add_argument("--tables", metavar="DIR", help=_TABLES_HELP)
+    v.add_argument("--json", action="store_true", help="print one JSON object")
+    v.set_defaults(func=cmd_verify)
+
+    # ---- synthesize
+    s = sub.add_parser("synthesize", help="synthesise the optimal ADAS policy of a scenario",
+                       description="Build the human+ADAS MDP, compute the optimal Pmin/Pmax "
+                                   "value and policy, and compare with the human alone.")
+    _scenario_args(s)
+    s.add_argument("--property", "-p", default="Pmin=? [F crash]",
+                   help=_PROPERTY_HELP + " (a Pmin=?/Pmax=? query)")
+    s.add_argument("--interventions", default=",".join(_INTERVENTIONS), metavar="LIST",
+                   help="comma-separated subset of suggest,accel,steer, or none "
+                        "(default: all)")
+    s.add_argument("--gamma", type=float, default=0.1,
+                   help="probability that the driver follows a suggestion (default 0.1)")
+    s.add_argument("--tables", metavar="DIR", help=_TABLES_HELP + "; needs the 3 steering "
+                   "gain sets for steer")
+    s.add_argument("--human-tables", metavar="DIR",
+                   help="tables of the human comparison (default: the C1 rows of --tables)")
+    s.add_argument("--policy", metavar="OUT.csv",
+                   help="write the policy table (one row per reachable decision state)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_synthesize)
+
+    # ---- simulate
+    m = sub.add_parser("simulate", help="sample runs of the human alone and with the ADAS",
+                       description="Sample runs of the human DTMC and of the human+ADAS MDP "
+                                   "under the optimal Pmin [F crash] policy; print crash rate "
+                                   "and time to the end of the road; optionally plot a run "
+                                   "of each.")
+    _scenario_args(m)
+    m.add_argument("--runs", type=_positive_int, default=1000,
+                   help="runs per system (default 1000)")
+    m.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    m.add_argument("--system", choices=["human", "adas", "both"], default="both")
+    m.add_argument("--tables", metavar="DIR", help=_TABLES_HELP)
+    m.add_argument("--human-tables", metavar="DIR",
+                   help="tables of the human chain (default: the C1 rows of --tables)")
+    m.add_argument("--plot", metavar="FIGURE.png", help="draw the first run of each system")
+    m.add_argument("--json", action="store_true", help="print one JSON object")
+    m.set_defaults(func=cmd_simulate)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _scenario_args(p) -> None:
+    g = p.add_argument_group("scenario (default: the paper's headline, average 25 15 50)")
+    g.add_argument("--driver", default="average",
+                   help="aggressive, average, cautious or 1..3 (default average)")
+    g.add_argument("--v0", type=int, default=25, help="ego start speed, m/s (15..34)")
+    g.add_argument("--v1", type=int, default=15, help="lead-car speed, m/s (15..34)")
+    g.add_argument("--x1", type=int, default=50, help="lead-car start position, m")
+    g.add_argument("--length", type=int, default=500, help="road length, m (default 500)")
+    g.add_argument("--horizon", type=int, default=None,
+                   help="max_time, s (default 30 for the human chain, 35 for the MDP)")
+
+
+def _scenario(args):
+    from ..adas.scenario import Scenario
+
+    return Scenario(args.driver, args.v0, args.v1, args.x1, length=args.length,
+                    horizon=args.horizon)
+
+
+def _tables(directory, *, assist: bool):
+    from ..adas import get_tables
+
+    if directory is not None and not Path(directory).is_dir():
+        raise UserError(f"{directory}: table directory not found")
+    return get_tables(directory, assist=assist)
+
+
+def _interventions(text: str, gamma: float):
+    from ..adas.assist import Interventions
+
+    names = [t.strip().lower() for t in text.split(",") if t.strip()]
+    if names in ([], ["none"]):
+        on = set()
+    else:
+        bad = [n for n in names if n not in _INTERVENTIONS]
+        if bad:
+            raise UserError(f"unknown intervention {bad[0]!r}; use a comma-separated subset of "
+                            f"{','.join(_INTERVENTIONS)} or none")
+        on = set(names)
+    if not math.isfinite(gamma):
+        raise UserError(f"gamma must be a probability in [0, 1], got {gamma}")
+    return Interventions(suggest="suggest" in on, accel="accel" in on, steer="steer" in on,
+                         gamma=gamma)
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, tuple):
+        return f"[{_fmt(v[0])}, {_fmt(v[1])}]"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return f"{float(v):.10g}"
+
+
+def _usage_line(policy) -> str:
+    parts = [f"{u['action']} {u['expected_uses']:.3g}" for u in policy.usage()]
+    return ", ".join(parts) if parts else "no decisions"
+
+
+def _save_plot(plot_runs, panels, scenario, path, **kw) -> None:
+    p = Path(path)
+    if p.suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise UserError(f"{path}: figures are written as .png, .pdf or .svg")
+    try:
+        plot_runs(panels, scenario, path=p, **kw)
+    except OSError as e:
+        raise UserError(f"{path}: cannot write the figure ({e.strerror or e})") from None
+
+
+# ----------------------------------------------------------------------------- commands
+def cmd_build(args) -> int:
+    from ..adas.assist import build_adas_mdp
+    from ..adas.driver import build_human_dtmc
+    from ..models.io import save_model
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".npz", ".tra", ".drn"):
+        raise UserError(f"{out}: unknown model format {out.suffix or '(none)'!r}; "
+                        f"use .npz, .tra or .drn")
+    sc = _scenario(args)
+    if args.assist is None:
+        tables = _tables(args.tables, assist=False)
+        model = build_human_dtmc(sc, tables)
+        what = "human DTMC"
+    else:
+        iv = _interventions(args.assist, args.gamma)
+        tables = _tables(args.tables, assist=iv.steer)
+        model = build_adas_mdp(sc, tables, iv)
+        what = "ADAS MDP"
+    files = save_model(model, out)
+    size = f"{model.n_states} states, "
+    if model.is_mdp:
+        size += f"{model.n_choices} choices, "
+    size += f"{model.n_transitions} transitions"
+    print(f"{what} {sc}: {size} -> {', '.join(str(f) for f in files)} "
+          f"(tables: {tables.source})")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from ..adas.synthesis import verify
+
+    sc = _scenario(args)
+    tables = _tables(args.tables, assist=False)
+    r = verify(sc, tables, args.property)
+    if args.json:
+        print(json.dumps(r.to_json()))
+        return 0
+    print(f"human DTMC {sc} ({sc.driver_name} driver): {r.states} states, {r.transitions} "
+          f"transitions (tables: {r.tables})")
+    print(f"{r.property}: {r.result.summary()}")
+    return 0
+
+
+def cmd_synthesize(args) -> int:
+    from ..adas.synthesis import synthesize
+
+    sc = _scenario(args)
+    iv = _interventions(args.interventions, args.gamma)
+    tables = _tables(args.tables, assist=iv.steer)
+    human_tables = None if args.human_tables is None else _tables(args.human_tables,
+                                                                  assist=False)
+    r = synthesize(sc, tables, args.property, iv, human_tables)
+    if args.policy:
+        r.policy.to_csv(args.policy)
+    if args.json:
+        out = r.to_json()
+        if args.policy:
+            out["policy_file"] = str(args.policy)
+        print(json.dumps(out))
+        return 0
+    print(f"ADAS MDP {sc} ({sc.driver_name} driver): {r.states} states, {r.choices} choices, "
+          f"{r.transitions} transitions (built in {r.build_s:.3g} s; tables: {r.tables})")
+    print(f"{r.property}: {r.result.summary()}")
+    hp = r.human_result.property if r.human_result is not None else "-"
+    print(f"human alone, {hp}: {_fmt(r.human_value)} ({r.human_model.n_states} states; "
+          f"tables: {r.human_tables})")
+    summ = r.policy.summary()
+    print(f"policy: {summ['reachable_decision_states']} reachable decision states of "
+          f"{summ['decision_states']}; expected uses per run: {_usage_line(r.policy)}")
+    if args.policy:
+        print(f"policy table written to {args.policy}")
+    return 0
+
+
+def _simulate(args):
+    """(scenario, {system: (Runs, model value, property)})"""
+    from ..adas.simulate import sample_runs
+    from ..adas.synthesis import synthesize, verify
+
+    import numpy as np
+
+    sc = _scenario(args)
+    rng = np.random.default_rng(args.seed)
+    out = {}
+    adas_tables = None
+    if args.system in ("adas", "both"):
+        adas_tables = _tables(args.tables, assist=True)
+    if args.system in ("human", "both"):
+        if args.human_tables is not None:
+            ht = _tables(args.human_tables, assist=False)
+        else:  # the C1 rows of the ADAS tables, or the human tables alone
+            ht = adas_tables if adas_tables is not None else _tables(args.tables, assist=False)
+        vr = verify(sc, ht)
+        out["human"] = (sample_runs(vr.model, args.runs, seed=rng), vr.value, vr.property)
+    if adas_tables is not None:
+        sr = synthesize(sc, adas_tables, "Pmin=? [F crash]", human=False)
+        out["adas"] = (sample_runs(sr.model, args.runs, policy=sr.policy, seed=rng), sr.value,
+                       sr.property)
+    return sc, out
+
+
+_SYSTEM_NAMES = {"human": "human alone", "adas": "human + ADAS"}
+
+
+def cmd_simulate(args) -> int:
+    from ..adas.plots import plot_runs
+
+    sc, res = _simulate(args)
+    if args.json:
+        obj = {"scenario": list(sc.as_tuple()), "runs": args.runs, "seed": args.seed}
+        for k, (runs, value, prop) in res.items():
+            obj[k] = {**runs.stats().to_json(), "model_value": float(value), "property": prop}
+        if args.plot:
+            obj["plot"] = str(args.plot)
+    else:
+        print(f"scenario {sc} ({sc.driver_name} driver), {args.runs} runs per system, "
+              f"seed {args.seed}")
+        for k, (runs, value, prop) in res.items():
+            st = runs.stats()
+            t = "-" if st.mean_time_to_end is None else f"{st.mean_time_to_end:.2f} s"
+            print(f"{_SYSTEM_NAMES[k]:>13}: crash rate {st.crash_rate:.4f} ± {st.crash_se:.4f} "
+                  f"(model {prop}: {value:.6g}); reached x = {sc.length} m: {st.end_rate:.1%}, "
+                  f"mean time to x = {sc.length} m: {t}")
+    if args.plot:
+        panels = [(f"{_SYSTEM_NAMES[k].capitalize()} (run 1 of {runs.n_runs})",
+                   runs.trajectory(0)) for k, (runs, _, _) in res.items()]
+        _save_plot(plot_runs, panels, sc, args.plot)
+        if not args.json:
+            print(f"figure written to {args.plot}")
+    if args.json:
+        print(json.dumps(obj))
+    return 0
+
+
+def cmd_case_study(args) -> int:
+    from ..adas.plots import PlotUnavailable, have_matplotlib, plot_runs
+    from ..adas.synthesis import case_study_1
+
+    tables = _tables(args.cs_tables, assist=True) if args.cs_tables else None
+    if tables is None:
+        print("tables: mcadas's own simulated tables (first use simulates the lane-change "
+              "table, ~10-20 s, then it is cached); use --tables DIR for the published ones",
+              file=sys.stderr)
+    human_tables = (None if args.cs_human_tables is None
+                    else _tables(args.cs_human_tables, assist=False))
+    cs = case_study_1(tables, human_tables=human_tables, runs=args.cs_runs, seed=args.cs_seed)
+    r = cs.synthesis
+    sc = cs.scenario
+    print(f"Case Study 1: {sc.driver_name} driver, v0 = {sc.v0} m/s, lead car at x1 = {sc.x1} m "
+          f"driving {sc.v1} m/s, road {sc.length} m")
+    print(f"  human driver alone     P(F crash)    = {r.human_value:.4f}   (published "
+          f"{cs.published['human']:.3f})   {r.human_model.n_states} states; "
+          f"tables: {r.human_tables}")
+    print(f"  human + optimal ADAS   Pmin(F crash) = {r.value:.4f}   (published "
+          f"{cs.published['adas']:.3f})   {r.states} states, {r.choices} choices; "
+          f"tables: {r.tables}")
+    pol = r.policy
+    print(f"  the ADAS: at t = 0 plays {pol.action(0)}; expected uses per run: "
+          f"{_usage_line(pol)}")
+    if not have_matplotlib():
+        print("  figure: not drawn (matplotlib is not installed; pip install 'mcadas[plot]')")
+        return 0
+    try:
+        _save_plot(plot_runs, cs.example_runs(), sc, args.cs_output,
+                   title=f"Case Study 1: example runs ({sc.driver_name} driver, v0 = {sc.v0} "
+                         f"m/s, lead car at {sc.x1} m driving {sc.v1} m/s)")
+    except PlotUnavailable as e:  # pragma: no cover - matplotlib half-installed
+        print(f"  figure: not drawn ({e})")
+        return 0
+    print(f"  figure: {args.cs_output}")
+    return 0
