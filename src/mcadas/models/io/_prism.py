@@ -21,7 +21,7 @@ from ._text import Rows, atomic_write_many, parse_rows, read_bytes, split_first_
 #: ``# Reward structure "name"`` line (PRISM's unnamed reward structure)
 DEFAULT_REWARD_NAME = "default"
 
-_LETTER_RE = re.compile(rb"[A-DF-Za-df-z_]")  # cheap pre-filter (e/E occur in exponents)
+_NUMERIC_BYTES = b"0123456789 \t\r\n.-+eE"  # anything else may be an action label
 #: a trailing action label after exactly 3 (DTMC) or 4 (MDP) numeric columns
 _ACTION_RE = {k: re.compile(rb"^([ \t]*" + rb"[ \t]+".join([rb"[-+.\w]+"] * k) + rb")[ \t]+"
                             rb"(?!(?i:nan|inf|infinity)[ \t]*\r?$)([A-Za-z_][^\s]*)[ \t]*(\r?)$",
@@ -172,7 +172,7 @@ def _read_tra(path: Path, tol: float) -> dict:
     # optional trailing action label: replace it by a numeric id (only when present)
     action_names: list[str] = []
     rx = _ACTION_RE[3 if kind == "dtmc" else 4]
-    if _LETTER_RE.search(body) and rx.search(body):
+    if body.translate(None, _NUMERIC_BYTES) and rx.search(body):
         ids: dict[bytes, int] = {}
 
         def sub(mo):

@@ -104,7 +104,9 @@ def parse_rows(buf: bytes, *, path: str, first_line: int, ncols: tuple[int, ...]
         _locate_non_number(buf, path, first_line, allow_nan=False)
     counts = np.diff(ends, prepend=-1) - 1
     nonblank = counts > 0
-    ok = np.isin(counts, ncols) | ~nonblank
+    ok = ~nonblank
+    for c in ncols:
+        ok |= counts == c
     if not ok.all():
         k = int(np.flatnonzero(~ok)[0])
         want = " or ".join(str(c) for c in ncols)
@@ -118,8 +120,6 @@ def parse_rows(buf: bytes, *, path: str, first_line: int, ncols: tuple[int, ...]
         values = v.reshape(m, cnt[0] + 1)[:, :cnt[0]]
         if cnt[0] < width:
             values = np.hstack([values, np.full((m, width - cnt[0]), np.nan)])
-        else:
-            values = np.ascontiguousarray(values)
     else:
         data = v[~isn]
         values = np.full((m, width), np.nan)
