@@ -180,7 +180,7 @@ def test_toy_synthesis_without_shared_data():
     assert r.value < r.human_value
     assert r.recheck() == pytest.approx(r.value, abs=1e-12)
     acts = {u["action"] for u in r.policy.usage()}
-    assert "steer_C1" not in acts or r.policy.usage()  # C1 is dominated but may tie
+    assert "steer_C2" in acts   # C2/C3 crash less than the human's own C1 (first in ties)
     assert all(intervention_kind(a) in ("suggest", "accel", "steer") for a in acts)
 
 
