@@ -265,10 +265,12 @@ def default_properties(system: str, T: Iterable[int] = DEFAULT_T) -> list[str]:
     denominator of the conditional liveness ratio); adas: ``Pmin=? [F crash]`` and
     ``Pmax=? [F x=500 & t<T]``.
     """
+    from ..pctl import parse_property
+
     names = ["safety", "liveness:" + ",".join(str(t) for t in T)]
     if system == "human":
         names.append("end")
-    return _named(names, system)
+    return [str(parse_property(t)) for t in _named(names, system)]
 
 
 def _op(system: str, kind: str) -> str:
