@@ -391,7 +391,12 @@ def bounded_until_probabilities(model, phi, psi, k: int, *, opt=None, scheduler=
             if scheduler and model.is_mdp:
                 pre.append(fbell.argopt(q, v))
             y = np.where(outside, 0.0, v)
-        lo = up = None
+            # the operator is monotone: the same steps carry the bounds of the unbounded
+            # part (U>=k after an approximate solve)
+            if lo is not None:
+                lo = np.where(outside, 0.0, fbell(lo))
+            if up is not None:
+                up = np.where(outside, 0.0, fbell(up))
         if scheduler and model.is_mdp:
             sched = _compose_lower(model, pre, sched, lower_steps)
         acc = "exact" if acc == "exact" else acc
