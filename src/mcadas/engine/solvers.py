@@ -79,12 +79,20 @@ def interval_iteration(system: System, opt, lower: np.ndarray, upper: np.ndarray
 
 
 def certify(system: System, opt, x: np.ndarray, env, *, sound_lower: bool = False,
-            sound_upper: bool = False):
+            sound_upper: bool = False, verify_iterations: int = 200):
     """Try to turn an approximate fixpoint into sound bounds (the verification step of
     optimistic value iteration): find ``l <= x <= u`` with ``Phi(l) >= l`` and
     ``Phi(u) <= u``.  By Park induction (unique fixpoint) the true value lies in
     ``[l, u]``.  Returns ``(l, u)`` or ``None``.  ``sound_lower`` / ``sound_upper`` say
-    that ``x`` is already known to be a sound bound on that side."""
+    that ``x`` is already known to be a sound bound on that side.
+
+    A guess ``x + delta`` with ``delta`` proportional to ``x`` (or constant) has no slack at
+    states without reward: there ``Phi(u) - u`` is the residual of ``x`` (or a rounding
+    error), so the check fails although the guess is good.  Like the verification phase of
+    Hartmanns & Kaminski (CAV 2020), the guesses are therefore iterated with ``Phi`` (up to
+    ``verify_iterations`` times): the slack of the rewarded states spreads to the others.
+    Any iterate that passes the check is a sound bound; one that crosses ``x`` fails, and
+    so do bounds further apart than the precision."""
     bell = Bellman(system, opt)
     eps = env.precision
     scale = np.maximum(np.abs(x), 0.0)
@@ -93,10 +101,26 @@ def certify(system: System, opt, x: np.ndarray, env, *, sound_lower: bool = Fals
         delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(x), 1e-300)))
         u = x if sound_upper else x + delta
         l = x if sound_lower else np.maximum(x - delta, 0.0)
-        ok_u = sound_upper or bool((bell(u) <= u).all())
-        ok_l = sound_lower or bool((bell(l) >= l).all())
-        if ok_u and ok_l:
-            return l, u
+        ok_u, ok_l = sound_upper, sound_lower
+        for _ in range(verify_iterations + 1):
+            if not ok_u:
+                bu = bell(u)
+                ok_u = bool((bu <= u).all())
+                if not ok_u:
+                    u = bu
+                    if (u < x).any():
+                        break
+            if not ok_l:
+                bl = bell(l)
+                ok_l = bool((bl >= l).all())
+                if not ok_l:
+                    l = bl
+                    if (l > x).any():
+                        break
+            if ok_u and ok_l:
+                if _converged(l, u, eps, env.relative):
+                    return l, u
+                break
     return None
 
 
