@@ -191,16 +191,21 @@ class Policy:
         cache = self.__dict__.get("_visits")
         if cache is not None:
             return cache
-        P = self.model.transitions[self.rows].tocsr()
-        n = P.shape[0]
+        # only the states reachable under the policy can be visited; their successors are
+        # reachable too, so the sub-chain on them is closed (and usually tiny)
+        reach = np.flatnonzero(self.reachable())
+        P = self.model.transitions[self.rows[reach]][:, reach].tocsr()
+        m = reach.size
         bottom = _bottom_states(P)
         Q = sp.diags((~bottom).astype(float)) @ P
-        y0 = np.zeros(n)
-        init = self.model.initial_states
+        y0 = np.zeros(m)
+        init = np.searchsorted(reach, self.model.initial_states)
         y0[init] = 1.0 / init.size
-        A = (sp.identity(n, format="csc") - Q.T.tocsc())
-        y = spsolve(A, y0)
-        y = np.where(np.abs(y) < 1e-15, 0.0, y)
+        A = (sp.identity(m, format="csc") - Q.T.tocsc())
+        ys = np.atleast_1d(spsolve(A, y0))
+        ys = np.where(np.abs(ys) < 1e-15, 0.0, ys)
+        y = np.zeros(self.model.n_states)
+        y[reach] = ys
         object.__setattr__(self, "_visits", y)
         return y
 
