@@ -31,8 +31,9 @@ def register(adas_parser, sub) -> None:
                              help="tables of the human chain (default: the C1 rows of "
                                   "--tables; the published 0.489 uses tables/human_final)")
     adas_parser.add_argument("--runs", dest="cs_runs", type=_positive_int, default=200,
+                             metavar="N",
                              help="sampled runs per system for the figure (default 200)")
-    adas_parser.add_argument("--seed", dest="cs_seed", type=int, default=0,
+    adas_parser.add_argument("--seed", dest="cs_seed", type=int, default=0, metavar="S",
                              help="random seed of the sampled runs (default 0)")
     adas_parser.set_defaults(func=cmd_case_study)
 
