@@ -180,6 +180,7 @@ def plot_surface(results, output=None, *, x1: int | None = None, drivers=None):
     plt = _pyplot()
     from matplotlib import cm
     from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator
 
     data = surface_data(results, x1=x1)
     if not data:
@@ -215,6 +216,8 @@ def plot_surface(results, output=None, *, x1: int | None = None, drivers=None):
         ax.set_ylabel("v1, lead-car speed [m/s]", labelpad=8)
         ax.set_zlabel("crash probability", labelpad=6)
         ax.set_zlim(0, 1)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.view_init(elev=22, azim=-128)
         ax.set_title(f"{DRIVER_LABELS.get(d, d)} driver (type {d})", fontsize=13)
         ax.legend(handles=handles, loc="upper left", fontsize=9, framealpha=0.9)
@@ -280,7 +283,7 @@ def plot_boxes(results, output=None, *, T: int = 21):
     _boxpanel(ax1, data["safety"], ds, 4, "crash probability",
               "Safety: human P(F crash) vs ADAS Pmin(F crash)  (whis = 4)")
     _boxpanel(ax2, data["liveness"], ds, 1.5,
-              f"P(reach x = 500 m before t = {T} s | reach it)",
+              f"P(end of road before t = {T} s | end reached)",
               f"Liveness, T = {T} s: human conditional vs ADAS ζ({T})  (whis = 1.5)")
     ax2.set_ylim(-0.05, 1.05)
     lo = min((min(v) for v in data["safety"].values() if v), default=0.0)
@@ -289,8 +292,9 @@ def plot_boxes(results, output=None, *, T: int = 21):
                for s in ("human", "adas")]
     fig.legend(handles=handles, loc="upper center", ncol=2, fontsize=11, frameon=False,
                bbox_to_anchor=(0.5, 0.995))
-    fig.text(0.5, 0.01, "n = number of scenarios (human / ADAS); liveness keeps the scenarios "
-             "with m(v0) <= T <= m(v0) + 3 (SPEC 7.4)", ha="center", fontsize=9,
-             color="0.35")
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.16, top=0.86, wspace=0.22)
+    fig.text(0.5, 0.01, f"liveness: human P(F x=500 & t<{T}) / P(F x=500);  ADAS ζ({T}) = "
+             f"min(Pmax(F x=500 & t<{T}) / (1 − Pmin(F crash)), 1);  scenarios with "
+             f"m(v0) ≤ {T} ≤ m(v0)+3 (SPEC 7.4)\nn = number of scenarios (human / ADAS)",
+             ha="center", fontsize=9, color="0.3")
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.19, top=0.86, wspace=0.22)
     return _save(fig, output, plt)
