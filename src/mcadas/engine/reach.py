@@ -608,9 +608,17 @@ def _long_run(model, state_values, env):
     known = np.zeros(model.n_states)
     known[inb] = per_bscc[lab[inb]]
     maybe = ~inb
-    system = make_system(model, maybe, known)
-    out = solve_system(system, None, resolve_env(env), kind="prob")
-    return _assemble(model, maybe, known, out), out
+    # the transient part averages the BSCC values, so it lies in [0, max]: scale by a power
+    # of two (exact) so that the probability solvers' a-priori bounds [0, 1] hold
+    top = float(known.max(initial=0.0))
+    scale = 2.0 ** np.ceil(np.log2(top)) if top > 1.0 else 1.0
+    env = resolve_env(env)
+    if scale > 1.0 and not env.relative:
+        env = env.with_(precision=max(env.precision / scale, 1e-14))
+    system = make_system(model, maybe, known / scale)
+    out = solve_system(system, None, env, kind="prob")
+    v, l, u = _assemble(model, maybe, known / scale, out)
+    return (v * scale, l * scale, u * scale), out
 
 
 def steady_state_probabilities(model, phi, *, env=None) -> NumericResult:
