@@ -15,9 +15,10 @@ from mcadas.engine import graph
 from mcadas.errors import NotConvergedError, UnsupportedError
 from mcadas.models import Dtmc, Mdp, ModelBuilder, RewardModel
 
-ALL = ["auto", "acyclic", "topological", "interval", "value", "policy"]
+ALL = ["auto", "acyclic", "topological", "interval", "value", "gauss-seidel", "policy"]
+ESTIMATES = ("value", "gauss-seidel")
 DTMC_ALL = ALL + ["linear", "elimination"]
-CYCLIC = ["auto", "topological", "interval", "value", "policy"]
+CYCLIC = ["auto", "topological", "interval", "value", "gauss-seidel", "policy"]
 
 
 def mdp(spec, init="s0", rewards=None):
@@ -83,7 +84,7 @@ def test_t2_end_component_trap(method):
     assert rmax.scheduler.choices[s0] == 1      # must pick b
     check_scheduler(m, rmax, g, 0.5)
     check_scheduler(m, rmin, g, 0.0)
-    assert rmax.lower[s0] <= 0.5 <= rmax.upper[s0] or method == "value"
+    assert rmax.lower[s0] <= 0.5 <= rmax.upper[s0] or method in ESTIMATES
 
 
 def test_t2_interval_iteration_without_collapse_cannot_converge():
@@ -160,7 +161,7 @@ def test_t6_reward_bounds(method):
     assert rmax.values[0] == pytest.approx(6.0, rel=1e-6)
     assert rmin.values[0] == pytest.approx(2.0, rel=1e-6)
     assert rmax.scheduler.choices[0] == 1 and rmin.scheduler.choices[0] == 0
-    if method != "value":
+    if method not in ESTIMATES:
         assert rmax.lower[0] <= 6.0 <= rmax.upper[0]
 
 
@@ -434,3 +435,25 @@ def test_acyclic_method_refuses_cycles():
     t[0] = True
     with pytest.raises(UnsupportedError, match="self-loops"):
         reachability_probabilities(m, t, env=SolverEnv(method="acyclic"))
+
+
+def test_t6_baier_bound_is_tight():
+    from mcadas.engine.solvers import baier_upper_bound
+    from mcadas.engine.system import make_system
+    b, m = mdp({"s0": [("a", {"g": 1}), ("b", {"s0": .5, "g": .5})], "g": [("g", {"g": 1})]},
+               rewards={("s0", "a"): 2.0, ("s0", "b"): 3.0})
+    rew = m.rewards[""].per_row(m.row_state)
+    system = make_system(m, ~mask(b, m, "g"), np.zeros(2), rew)
+    assert baier_upper_bound(system) == pytest.approx(6.0, rel=1e-8)
+    assert baier_upper_bound(system) >= 6.0
+
+
+def test_gauss_seidel_dtmc_is_a_triangular_sweep_and_estimated():
+    m = haddad_monmege(6)
+    t = np.zeros(m.n_states, bool)
+    t[0] = True
+    r = reachability_probabilities(m, t, env=SolverEnv(method="gauss-seidel"))
+    assert r.accuracy == "estimated" and r.method == "gauss-seidel"
+    jac = reachability_probabilities(m, t, env=SolverEnv(method="value"))
+    assert r.iterations < jac.iterations        # Gauss-Seidel needs fewer sweeps
+    assert abs(r.values[6] - 0.7) < 1e-3

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import NumericalError, UserError
+from ..engine.env import METHODS
 from ._models import _add_overrides, _load
 
 
@@ -25,8 +26,7 @@ def register(sub) -> None:
     p.add_argument("--const", metavar="NAME=VALUE[,NAME=VALUE]", action="append",
                    default=[], help="values of constants, e.g. --const T=21,length=500")
     p.add_argument("--method", default="auto",
-                   choices=["auto", "acyclic", "topological", "linear", "interval", "value",
-                            "policy", "elimination"],
+                   choices=list(METHODS),
                    help="solution method (default auto: sound)")
     p.add_argument("--precision", type=float, default=1e-6,
                    help="required gap between lower and upper bound (default 1e-6)")

@@ -8,8 +8,8 @@ import numpy as np
 
 from ..errors import UserError
 
-METHODS = ("auto", "acyclic", "topological", "linear", "interval", "value", "policy",
-           "elimination")
+METHODS = ("auto", "acyclic", "topological", "linear", "interval", "value", "gauss-seidel",
+           "policy", "elimination")
 ACCURACIES = ("exact", "bounded", "estimated")
 
 
@@ -22,8 +22,9 @@ class SolverEnv:
         other than self-loops, else a certified linear solve for DTMCs and interval
         iteration for MDPs), ``acyclic``, ``topological`` (SCC by SCC), ``linear``
         (sparse LU with an a-posteriori error certificate, DTMC only), ``interval``
-        (interval iteration: sound lower and upper bounds), ``value`` (plain value
-        iteration: results tagged *estimated*), ``policy`` (policy iteration),
+        (interval iteration: sound lower and upper bounds; for rewards from Baier et al.'s
+        a-priori upper bound), ``value`` (plain value iteration: results tagged
+        *estimated*), ``gauss-seidel`` (Gauss-Seidel value iteration, *estimated*), ``policy`` (policy iteration),
         ``elimination`` (subtraction-free state elimination, small DTMCs).
     precision
         Required gap between the lower and upper bound (default 1e-6).

@@ -13,8 +13,9 @@ from ..errors import ModelError, UnsupportedError
 from ..models.scheduler import Scheduler, StepScheduler
 from . import graph
 from .env import NumericResult, SolverEnv, resolve_env
-from .solvers import (UNIT_ROUNDOFF, acyclic_layers, acyclic_solve, certify,
-                      collapse_end_components, elimination_solve, interval_iteration,
+from .solvers import (UNIT_ROUNDOFF, acyclic_layers, acyclic_solve, baier_upper_bound,
+                      certify, collapse_end_components, elimination_solve, evaluate_policy,
+                      gauss_seidel, interval_iteration,
                       linear_solve, optimistic_value_iteration, policy_iteration, proper_policy,
                       value_iteration)
 from .system import Bellman, System, make_system
@@ -159,11 +160,12 @@ def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
     def back(v):
         return v if new_id is None else v[new_id]
 
-    if method == "value":
-        x, it = value_iteration(work, opt, np.zeros(work.m), env)
+    if method in ("value", "gauss-seidel"):
+        solver = value_iteration if method == "value" else gauss_seidel
+        x, it = solver(work, opt, np.zeros(work.m), env)
         x = back(x)
-        return _Outcome(x, x, x, "estimated", "value", it,
-                        notes=("plain value iteration: the stopping rule gives no "
+        return _Outcome(x, x, x, "estimated", method, it,
+                        notes=(f"plain {method} iteration: the stopping rule gives no "
                                "guarantee",))
     if method == "policy":
         ch0 = proper_policy(work) if initial_choice is None or new_id is not None \
@@ -179,6 +181,16 @@ def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
     # interval iteration (the sound default for cyclic MDPs and the DTMC fallback)
     if kind == "prob":
         l, u, it = interval_iteration(work, opt, np.zeros(work.m), np.ones(work.m), env)
+        meth = "interval"
+    elif method == "interval":
+        # a-priori bound: Baier et al.'s for all schedulers (no end components), or the
+        # bound of a proper policy for Rmin (positive-reward end components may remain)
+        if opt == "min" and not work.deterministic:
+            bound = baier_upper_bound(evaluate_policy(work, proper_policy(work)))
+        else:
+            bound = baier_upper_bound(work)
+        l, u, it = interval_iteration(work, opt, np.zeros(work.m), np.full(work.m, bound),
+                                      env)
         meth = "interval"
     else:
         l, u, it = optimistic_value_iteration(work, opt, env)

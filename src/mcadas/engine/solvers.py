@@ -431,3 +431,74 @@ def collapse_end_components(system: System, rows: np.ndarray | None = None):
     q = System(Aq, b, gs, states, A_rows, closed, offdiag, leave)
     return q, new_id, label
 
+
+
+# ----------------------------------------------------------------------------- reward bounds
+def baier_upper_bound(system: System) -> float:
+    """A sound upper bound on the expected total reward ``b`` collected before leaving the
+    system, valid for every scheduler when the system holds no end component (Baier, Klein,
+    Leuschner, Parker, Wunderlich, CAV 2017, "variant 2").
+
+    Layer by layer, ``d[s]`` lower-bounds the probability of leaving the SCC of ``s`` (or the
+    system) before returning to ``s``; ``1/d[s]`` then bounds the expected visits of ``s``.
+    Raises NumericalError when a state can never leave (an end component remains)."""
+    from scipy.sparse.csgraph import connected_components
+
+    m = system.m
+    if m == 0:
+        return 0.0
+    A = system.A
+    nr = nnz_rows(A)
+    rs = system.row_state
+    src = rs[nr]
+    G = sp.csr_matrix((np.ones(A.nnz), (src, A.indices)), shape=(m, m))
+    _, scc = connected_components(G, directed=True, connection="strong")
+    same = scc[A.indices] == scc[src]
+    d = np.zeros(m)
+    done = np.zeros(m, bool)
+    exits = system.leave > 0
+    while True:
+        in_t = done[A.indices]
+        hit = np.bincount(nr[in_t], minlength=A.shape[0]) > 0
+        can = exits | hit
+        cand = np.logical_and.reduceat(can, system.gs[:-1]) & ~done
+        if not cand.any():
+            break
+        w = np.where(in_t, A.data * np.where(same, d[A.indices], 1.0), 0.0)
+        val = system.leave + np.bincount(nr, weights=w, minlength=A.shape[0])
+        dm = np.minimum.reduceat(val, system.gs[:-1])
+        d[cand] = dm[cand]
+        done |= cand
+    if not done.all() or (d[done] <= 0).any():
+        s = int(np.flatnonzero(~done | (d <= 0))[0])
+        raise NumericalError(f"no finite reward bound: state {int(system.states[s])} may "
+                             f"stay in the undecided states forever")
+    maxrew = np.maximum.reduceat(system.b, system.gs[:-1])
+    bound = float(np.sum(maxrew / d))
+    if not np.isfinite(bound):
+        raise NumericalError("reward upper bound overflows")
+    return bound * (1 + 1e-9) + 1e-300
+
+
+# ----------------------------------------------------------------------------- Gauss-Seidel
+def gauss_seidel(system: System, opt, x0: np.ndarray, env):
+    """Gauss-Seidel value iteration.  For one row per state each sweep is the triangular solve
+    ``(I - L) x' = U x + b`` (in state order); with choices, states are swept in blocks of the
+    topological order of their SCCs, Jacobi inside a block.  The stopping rule is not sound:
+    results are estimated, like plain value iteration."""
+    if system.deterministic:
+        A = system.A.tocsr()
+        L = sp.tril(A, k=-1, format="csr")
+        Upart = (A - L).tocsr()
+        M = (sp.identity(system.m, format="csr") - L).tocsr()
+        x = x0.astype(float, copy=True)
+        for k in range(1, env.max_iterations + 1):
+            y = spla.spsolve_triangular(M, Upart @ x + system.b, lower=True)
+            if _diff_small(y, x, env.precision, env.relative):
+                return y, k
+            x = y
+        raise NotConvergedError(
+            f"Gauss-Seidel did not converge in {env.max_iterations} iterations",
+            iterations=env.max_iterations, residual=float(np.max(np.abs(y - x))))
+    from .topological import blockwise
+    return blockwise(system, opt, x0, env)

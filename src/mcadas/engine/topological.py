@@ -105,3 +105,22 @@ def topological_solve(system: System, opt, env, *, kind, collapse, collapse_rows
         acc = weakest(acc, *(oo.accuracy for oo in outs))
         iters += sum(oo.iterations for oo in outs)
     return _Outcome(x, np.minimum(lo, x), np.maximum(up, x), acc, "topological", iters)
+
+
+def blockwise(system: System, opt, x0, env):
+    """Block Gauss-Seidel for MDPs: plain value iteration inside each topological layer of
+    SCCs, bottom-up, so every layer starts from converged downstream values."""
+    from .solvers import value_iteration
+
+    layer, nl = _layers(system)
+    x = x0.astype(float, copy=True)
+    order = np.argsort(layer, kind="stable")
+    bounds = np.searchsorted(layer[order], np.arange(nl + 1))
+    total = 0
+    for L in range(nl):
+        idx = order[bounds[L]:bounds[L + 1]]
+        sub = _sub(system, idx, x, None)
+        xs, it = value_iteration(sub, opt, x[idx], env)
+        x[idx] = xs
+        total += it
+    return x, total
