@@ -252,4 +252,18 @@ def storm_program_to_drn(prog, path, *, valuations: bool = True):
     import stormpy
     sm = storm_build_program(prog, valuations=valuations)
     stormpy.io.export_to_drn(sm, str(path))
+    _name_unnamed_reward_model(path)
     return sm
+
+
+def _name_unnamed_reward_model(path):
+    """Storm writes an unnamed reward structure (PRISM ``rewards ... endrewards``) as the
+    name line ``" "``, which mcadas's DRN reader reads as no reward model at all; call it
+    ``default`` (``R=?`` still selects the first structure)."""
+    path = Path(path)
+    lines = path.read_text().split("\n")
+    i = lines.index("@reward_models")
+    names = lines[i + 1]
+    if names.strip() == "" and names != "":
+        lines[i + 1] = "default"
+        path.write_text("\n".join(lines))
