@@ -811,26 +811,34 @@ def _run_local(tasks, n, tables, human_tables, emit) -> None:
             emit(*_run_scenario(task, tt, hh))
         return
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
-    with ProcessPoolExecutor(max_workers=n, initializer=_init_worker,
-                             initargs=(t, h)) as pool:
+    pool = ProcessPoolExecutor(max_workers=n, initializer=_init_worker, initargs=(t, h))
+    try:
         futs = {pool.submit(_run_in_worker, task): task for task in tasks}
-        try:
-            for fut in as_completed(futs):
-                try:
-                    emit(*fut.result())
-                except Exception as e:  # noqa: BLE001 - a worker died: record, go on
-                    task = futs[fut]
-                    emit(task[0], _failed(task, e))
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
+        for fut in as_completed(futs):
+            try:
+                result = fut.result()
+            except BrokenProcessPool as e:
+                raise SweepError(f"a worker process died ({e}); the finished scenarios are "
+                                 f"saved, run again with resume to continue") from None
+            except Exception as e:  # noqa: BLE001 - could not run this task: record it
+                task = futs[fut]
+                result = (task[0], _failed(task, e))
+            emit(*result)
+    except BaseException:
+        # interrupted: do not wait for queued work; running workers are stopped
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        raise
+    pool.shutdown(wait=True)
 
 
 def _run_dask(tasks, client, tables, human_tables, emit) -> None:
     try:
         from dask.distributed import Client, as_completed
+        from distributed.scheduler import KilledWorker
     except ImportError:
         raise SweepError("running on Dask needs the 'dist' extra: pip install "
                          "'mcadas[dist]' (dask[distributed])") from None
@@ -853,9 +861,14 @@ def _run_dask(tasks, client, tables, human_tables, emit) -> None:
             for fut in as_completed([f for f, _ in bykey.values()]):
                 task = bykey.pop(fut.key)[1]
                 try:
-                    emit(*fut.result())
-                except Exception as e:  # noqa: BLE001 - a worker died: record, go on
-                    emit(task[0], _failed(task, e))
+                    result = fut.result()
+                except KilledWorker as e:
+                    raise SweepError(f"Dask workers died running a scenario ({e}); the "
+                                     f"finished scenarios are saved, run again with resume "
+                                     f"to continue") from None
+                except Exception as e:  # noqa: BLE001 - could not run this task: record it
+                    result = (task[0], _failed(task, e))
+                emit(*result)
                 fut.release()
         except BaseException:
             client.cancel([f for f, _ in bykey.values()])
