@@ -137,8 +137,10 @@ def test_properties_defaults_names_and_files(tmp_path):
     f.write_text("Pmin=? [ F crashed ];\nPmax=? [ F (x=length & t < 21) ]\n")
     got = resolve_properties(str(f))
     assert got["human"] == got["adas"] == ["Pmin=? [F crashed]", "Pmax=? [F x = 500 & t < 21]"]
-    with pytest.raises(SweepError, match="not a file and not a list of names"):
+    with pytest.raises(SweepError, match="not a file, not PCTL and not a list of names"):
         resolve_properties("speed")
+    assert resolve_properties("Pmin=? [F crash]; Pmax=? [F x=length]", systems=["adas"]) == {
+        "adas": ["Pmin=? [F crash]", "Pmax=? [F x = 500]"]}
     with pytest.raises(SweepError):
         resolve_properties(["P=? [F"])
 

@@ -325,8 +325,8 @@ def resolve_properties(spec=None, *, systems: Sequence[str] = SYSTEMS) -> dict[s
     ``spec`` is ``None`` (the defaults, :func:`default_properties`), a path to a PCTL file (both
     systems get the same properties; constants ``length`` = 500 and ``max_time`` = the system's
     horizon are supplied when the file leaves them undefined; on the human chain ``Pmin=?`` and
-    ``Pmax=?`` mean ``P=?``), a string of names (``"safety,liveness:21,end"``) or a list whose
-    items are names or PCTL texts.
+    ``Pmax=?`` mean ``P=?``), a string of names (``"safety,liveness:21,end"``), inline PCTL
+    text, or a list whose items are names or PCTL texts.
     """
     from ..pctl import parse_properties, parse_property
     from .scenario import ADAS_HORIZON, DEFAULT_LENGTH, HUMAN_HORIZON
@@ -351,10 +351,19 @@ def resolve_properties(spec=None, *, systems: Sequence[str] = SYSTEMS) -> dict[s
             if not texts:
                 raise SweepError(f"{spec}: no properties")
         elif isinstance(spec, str):
-            if not _looks_named(spec):
-                raise SweepError(f"--properties {spec!r}: not a file and not a list of names "
-                                 f"(safety, liveness, liveness:T, end, default)")
-            texts = _named(_split_names(spec), system)
+            if _looks_named(spec):
+                texts = _named(_split_names(spec), system)
+            else:  # inline PCTL text, e.g. "Pmin=? [F crash]; Pmax=? [F x=500]"
+                try:
+                    pf = parse_properties(spec).substitute(
+                        {"length": DEFAULT_LENGTH, "max_time": horizons[system]})
+                    texts = [str(p.node) for p in pf.properties]
+                except UserError:
+                    texts = []
+                if not texts:
+                    raise SweepError(f"--properties {spec!r}: not a file, not PCTL and not a "
+                                     f"list of names (safety, liveness, liveness:T, end, "
+                                     f"default)")
         else:
             texts = []
             for item in spec:
