@@ -360,6 +360,9 @@ def resolve_properties(spec=None, *, systems: Sequence[str] = SYSTEMS) -> dict[s
                     texts = [str(p.node) for p in pf.properties]
                 except UserError:
                     texts = []
+                if not all(re.match(r"(filter\(|[PRST](min|max)?\s*[=<>{\[])", t)
+                           for t in texts):
+                    texts = []      # a bare word parses as a label, not as a query
                 if not texts:
                     raise SweepError(f"--properties {spec!r}: not a file, not PCTL and not a "
                                      f"list of names (safety, liveness, liveness:T, end, "
