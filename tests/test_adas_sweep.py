@@ -487,3 +487,16 @@ def test_spot_check_box_plots_against_reference(spot_rows):
                 assert live / end == pytest.approx(float(ref_cond), abs=1e-6)
             a = got[("adas",) + s + (("liveness", T),)]["value"]
             assert a == pytest.approx(float(r[f"adas_v5_Pmax_end_t<{T}_repo"]), abs=1e-6)
+
+
+def test_dataframe_only_with_pandas(serial_rows):
+    from mcadas.adas.sweep import to_dataframe
+
+    try:
+        import pandas  # noqa: F401
+    except ImportError:
+        with pytest.raises(SweepError, match="needs pandas"):
+            to_dataframe(serial_rows)
+    else:
+        df = to_dataframe(serial_rows)
+        assert list(df.columns) == list(COLUMNS) and len(df) == len(serial_rows)
