@@ -9,15 +9,18 @@ scenario takes in a worker) and the ratio against a baseline measured in the sam
 the headline ADAS MDP (average driver, 25, 15, 50) and checking its default properties in this
 process.  The ratio makes numbers from loaded or different machines comparable.
 
-The subset is the Fig. 5(a) grid thinned to v0 in 20:30:5 x v1 in 15:25:5 (27 scenarios) plus
-``--sample`` random draws (default 5, x 3 drivers); the full evaluation has 363 grid and 300
-random scenarios, and the estimate scales each set's measured mean to its full size.
+The subset is a seeded random choice of ``--grid-sample`` (default 24) of the 363 grid
+scenarios plus ``--sample`` random draws (default 4, x 3 drivers) of the 300 random ones; the
+estimate scales each set's measured wall time per scenario to its full size.  Model sizes vary a
+lot (the ADAS MDP has 50k states at (25, 15) and 470k when v1 is close to v0), so a thinned
+regular grid would not be representative.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import random
 import sys
 import tempfile
 import time
@@ -62,7 +65,10 @@ def main(argv=None) -> int:
     ap.add_argument("--tables", default=None, help="ADAS tables directory (default: simulated)")
     ap.add_argument("--human-tables", default=None)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--sample", type=int, default=5, help="random draws in the subset")
+    ap.add_argument("--sample", type=int, default=4, help="random draws in the subset (x 3 "
+                    "drivers)")
+    ap.add_argument("--grid-sample", type=int, default=24,
+                    help="grid scenarios in the subset (a seeded random choice)")
     ap.add_argument("--full", action="store_true", help="run the whole default evaluation")
     ap.add_argument("--out", default=None, help="output directory (default: a temporary one)")
     a = ap.parse_args(argv)
@@ -87,12 +93,12 @@ def main(argv=None) -> int:
         print(f"full evaluation: {total:.1f} s for {n} scenarios, {total / n:.3f} s per "
               f"scenario (wall), ratio {total / base:.0f}x baseline; files in {out}")
         return 0
-    sets = {"grid": (grid_scenarios(GRID[0], "20:30:5", "15:25:5", GRID[3]),
-                     len(grid_scenarios(*GRID))),
+    full_grid = grid_scenarios(*GRID)
+    pick = random.Random(0).sample(range(len(full_grid)), min(a.grid_sample, len(full_grid)))
+    sets = {"grid": ([full_grid[i] for i in sorted(pick)], len(full_grid)),
             "random": (sample_scenarios(a.sample, seed=0, v0=RANDOM[1], v1=RANDOM[2],
                                         x1=RANDOM[3]), 3 * RANDOM[0])}
-    est = 0.0
-    total = 0.0
+    est = est_cpu = total = 0.0
     for name, (scen, full_n) in sets.items():
         t0 = time.perf_counter()
         rows = run_sweep(scen, tables=tables, human_tables=human, workers=a.workers,
@@ -102,12 +108,15 @@ def main(argv=None) -> int:
         cpu = _cpu(rows)
         errors = sum(1 for r in rows if r["error"])
         est += wall / len(scen) * full_n
+        est_cpu += cpu / len(scen) * full_n
         print(f"{name}: {len(scen)} scenarios, {wall:.1f} s wall, {wall / len(scen):.3f} s "
               f"per scenario (wall), {cpu / len(scen):.3f} s per scenario (worker CPU), "
               f"{errors} error rows; ratio per scenario {wall / len(scen) / base:.2f}x baseline")
     print(f"subset total: {total:.1f} s ({total / base:.0f}x baseline); estimated full "
           f"evaluation (363 + 300 scenarios): {est:.0f} s = {est / 60:.1f} min "
-          f"({est / base:.0f}x baseline)")
+          f"({est / base:.0f}x baseline); worker time {est_cpu:.0f} s in total, i.e. "
+          f"{est_cpu / (os.cpu_count() or 1) / 60:.1f} min spread over "
+          f"{os.cpu_count() or 1} cores")
     return 0
 
 
