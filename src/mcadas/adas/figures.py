@@ -206,7 +206,8 @@ def plot_surface(results, output=None, *, x1: int | None = None, drivers=None):
             a, b, z = data[(system, d)]
             if len(a) >= 3 and len(set(a)) > 1 and len(set(b)) > 1:
                 ax.plot_trisurf(a, b, z, cmap=cmap, vmin=-0.3, vmax=1.0, linewidth=0.15,
-                                edgecolor=_COLORS[system], antialiased=True, alpha=0.9)
+                                edgecolor=_COLORS[system], antialiased=True,
+                                alpha=0.8 if system == "human" else 0.95)
             else:
                 ax.scatter(a, b, z, color=_COLORS[system], s=30)
             handles.append(Patch(color=_COLORS[system],
