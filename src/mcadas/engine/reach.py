@@ -153,7 +153,7 @@ def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
                                f"'policy' or 'value' on an MDP")
     work, new_id = system, None
     if collapse and not det:
-        work, new_id, label = collapse_end_components(system, collapse_rows)
+        work, new_id, label, _ = collapse_end_components(system, collapse_rows)
         if label is None:
             new_id = None
 
@@ -462,22 +462,45 @@ def reachability_rewards(model, rewards, target, *, opt=None, env=None, schedule
     else:
         finite = graph.prob1e(model, true, target)
     inf = ~finite
-    maybe = finite & ~target
     if opt == "min":
         allowed = graph.row_all(model, ~inf)
+    # states of value exactly 0, decided from the graph (they would stall the relative
+    # stopping criterion and are exact this way)
+    zero = _zero_reward_states(model, rewards, target, finite, opt, allowed)
+    maybe = finite & ~target & ~zero
     system = make_system(model, maybe, np.zeros(model.n_states), rewards, allowed)
-    init_choice = None
     out = solve_system(system, opt, env, kind="reward", collapse=(opt == "min"),
-                       collapse_rows=(system.b == 0) if opt == "min" else None,
-                       initial_choice=init_choice)
+                       collapse_rows=(system.b == 0) if opt == "min" else None)
     values, lower, upper = _assemble(model, maybe, np.zeros(model.n_states), out)
     values[inf] = lower[inf] = upper[inf] = np.inf
     sched = None
     if scheduler and model.is_mdp:
-        sched = Scheduler(_reward_scheduler(model, target, inf, maybe, values, out, system,
-                                            opt, env, rewards, allowed))
+        sched = Scheduler(_reward_scheduler(model, target, inf, maybe | zero, values, out,
+                                            system, opt, env, rewards, allowed))
     return NumericResult(values, lower, upper, out.accuracy, out.method, out.iterations,
                          sched, out.notes)
+
+
+def _zero_reward_states(model, rewards, target, finite, opt, allowed):
+    """Undecided states whose expected reward is 0: for P and Rmax, no positive-reward row
+    can be reached before the target; for Rmin, the target can be reached almost surely
+    through zero-reward rows (a Prob1E fixpoint restricted to those rows)."""
+    rs = model.row_state
+    undecided = finite & ~target
+    if opt == "min":
+        rows = allowed & (rewards == 0)
+        U = finite.copy()
+        while True:
+            safe = graph.row_all(model, U) & rows & (undecided & U)[rs]
+            R = graph.back_reach(model, target, safe) & finite
+            if (R == U).all():
+                break
+            U = R & U
+        return U & undecided
+    pos = np.zeros(model.n_states, bool)
+    pos[rs[rewards > 0]] = True
+    can_pay = graph.back_reach(model, pos & undecided, undecided[rs])
+    return undecided & ~can_pay
 
 
 def _reward_scheduler(model, target, inf, maybe, values, out, system, opt, env, rewards,
@@ -542,17 +565,13 @@ def total_rewards(model, rewards, *, opt=None, env=None, scheduler=False) -> Num
     rewards = np.asarray(rewards, float)
     rs = model.row_state
     positive_rows = rewards > 0
-    if opt in (None, "max"):
+    if opt == "max":
+        return _total_rewards_max(model, rewards, resolve_env(env), scheduler)
+    if opt is None:
         # states from which no reward can ever be collected
         pos_states = np.zeros(model.n_states, bool)
         pos_states[rs[positive_rows]] = True
         zero = ~graph.back_reach(model, pos_states)
-        if opt == "max":
-            outside = ~zero
-            label, _ = graph.maximal_end_components(model, outside, ~positive_rows)
-            if (label >= 0).any():
-                raise UnsupportedError("Rmax [C] with zero-reward end components outside the "
-                                       "reward-free states is not supported yet")
     else:
         # greatest fixpoint: states that can avoid reward forever using zero-reward rows
         zero = np.ones(model.n_states, bool)
@@ -569,6 +588,95 @@ def total_rewards(model, rewards, *, opt=None, env=None, scheduler=False) -> Num
         res = NumericResult(res.values, res.lower, res.upper, res.accuracy, res.method,
                             res.iterations, Scheduler(ch), res.notes)
     return res
+
+
+def _total_rewards_max(model, rewards, env, scheduler):
+    """Rmax [C].  Infinite where an end component with a positive internal reward can be
+    reached (PRISM's computeTotalRewardsMax); elsewhere the zero-reward end components are
+    collapsed, each with an extra "stay forever" row worth 0, and the quotient (which has no
+    end component left) is solved as a reachability reward."""
+    n = model.n_states
+    rs = model.row_state
+    positive = rewards > 0
+    label, internal = graph.maximal_end_components(model, np.ones(n, bool))
+    k = int(label.max()) + 1
+    pos_mec = np.zeros(max(k, 1), bool)
+    pos_mec[label[rs[internal & positive]]] = True
+    in_pos = (label >= 0) & pos_mec[np.maximum(label, 0)]
+    inf = ~graph.prob0a(model, np.ones(n, bool), in_pos)
+    pos_states = np.zeros(n, bool)
+    pos_states[rs[positive]] = True
+    zero = ~graph.back_reach(model, pos_states)
+    maybe = ~inf & ~zero
+    system = make_system(model, maybe, np.zeros(n), rewards)
+    work, new_id, lab, sys_internal = collapse_end_components(system, stop_rows=True)
+    out = solve_system(work, "max", env, kind="reward")
+    back = (lambda v: v) if lab is None else (lambda v: v[new_id])
+    res = _Outcome(back(out.x), back(out.l), back(out.u), out.accuracy, out.method,
+                   out.iterations, None, out.notes)
+    values, lower, upper = _assemble(model, maybe, np.zeros(n), res)
+    values[inf] = lower[inf] = upper[inf] = np.inf
+    sched = None
+    if scheduler and model.is_mdp:
+        sched = Scheduler(_total_max_scheduler(model, rewards, values, inf, maybe, system,
+                                               work, new_id, lab, sys_internal, out, env))
+    return NumericResult(values, lower, upper, out.accuracy, out.method, out.iterations,
+                         sched, out.notes)
+
+
+def _total_max_scheduler(model, rewards, values, inf, maybe, system, work, new_id, lab,
+                         sys_internal, out, env):
+    n = model.n_states
+    gs = model.group_starts
+    rs = model.row_state
+    choice = np.zeros(n, np.int64)
+    tol = 0.0 if out.accuracy == "exact" else 2 * env.precision * max(1.0, float(
+        np.max(np.where(np.isinf(values), 0, values), initial=0)))
+    vfin = np.where(np.isinf(values), 0.0, values)
+    q = model.transitions @ vfin + rewards
+    red = np.maximum.reduceat(q, gs[:-1])
+    first = graph.group_first(model, q >= red[rs] - tol - 1e-12)
+    choice = np.where(maybe & (first >= 0), first - gs[:-1], choice)
+    if inf.any():  # reach a positive end component and circle in it forever
+        label, internal = graph.maximal_end_components(model, np.ones(n, bool))
+        positive = rewards > 0
+        k = int(label.max()) + 1
+        pos_mec = np.zeros(max(k, 1), bool)
+        pos_mec[label[rs[internal & positive]]] = True
+        in_pos = (label >= 0) & pos_mec[np.maximum(label, 0)]
+        ch, ok = _progress_choice(model, in_pos, np.ones(model.n_choices, bool), inf & ~in_pos)
+        choice = np.where(ok, ch, choice)
+        # inside a positive MEC: states with a positive internal row play it; the others move
+        # (over internal rows) towards such a state, so reward is collected infinitely often
+        pos_first = graph.group_first(model, internal & positive)
+        has_pos = in_pos & (pos_first >= 0)
+        ch, ok = _progress_choice(model, has_pos, internal, in_pos & ~has_pos)
+        choice = np.where(has_pos, pos_first - gs[:-1], np.where(in_pos & ok, ch, choice))
+    if lab is not None:
+        # collapsed zero-reward end components: the quotient's best row decides
+        wq = Bellman(work, "max").q(out.x)
+        best = Bellman(work, "max").argopt(wq, tol=tol + 1e-12)
+        best_row = work.gs[:-1] + best
+        parent_row = work.rows[best_row]           # -1: stay forever
+        mec_states = np.flatnonzero(lab >= 0)      # system-local ids
+        qid = new_id[mec_states]
+        chosen = parent_row[qid]
+        orig_rows = np.where(chosen >= 0, system.rows[np.maximum(chosen, 0)], -1)
+        owners = np.zeros(n, bool)
+        exit_of = np.full(n, -1, np.int64)
+        states_orig = system.states[mec_states]
+        own = (orig_rows >= 0) & (rs[np.maximum(orig_rows, 0)] == states_orig)
+        owners[states_orig[own]] = True
+        exit_of[states_orig[own]] = orig_rows[own] - gs[states_orig[own]]
+        internal_orig = np.zeros(model.n_choices, bool)
+        internal_orig[system.rows[sys_internal]] = True
+        in_mec = np.zeros(n, bool)
+        in_mec[states_orig] = True
+        ch, ok = _progress_choice(model, owners, internal_orig, in_mec & ~owners)
+        stay_first = graph.group_first(model, internal_orig)
+        stay = np.where(stay_first >= 0, stay_first - gs[:-1], 0)
+        choice = np.where(in_mec, np.where(owners, exit_of, np.where(ok, ch, stay)), choice)
+    return choice
 
 
 def _stay_choice_rows(model, inside, rows):

@@ -375,20 +375,24 @@ class _Graph:
         return self._t
 
 
-def collapse_end_components(system: System, rows: np.ndarray | None = None):
+def collapse_end_components(system: System, rows: np.ndarray | None = None, *,
+                            stop_rows: bool = False):
     """Collapse the maximal end components of the system (using only closed rows, further
-    restricted to ``rows``).  Returns ``(quotient, new_id, mec_label)`` or ``(system,
-    identity, None)`` when there is none.  The quotient's ``rows`` index the parent's rows.
+    restricted to ``rows``).  Returns ``(quotient, new_id, mec_label, internal_rows)`` or
+    ``(system, identity, None, None)`` when there is none.  The quotient's ``rows`` index the
+    parent's rows (-1 for added rows).  A collapsed state without exit rows gets one empty
+    row, which leaves to a value-0 sink; with ``stop_rows`` every collapsed state gets one
+    (the option to stay in the end component forever, for total rewards).
     """
     m = system.m
     allowed = system.closed.copy()
     if rows is not None:
         allowed &= rows
     if not allowed.any() or m == 0:
-        return system, np.arange(m), None
+        return system, np.arange(m), None, None
     label, internal = maximal_end_components(_Graph(system), np.ones(m, bool), allowed)
     if (label < 0).all():
-        return system, np.arange(m), None
+        return system, np.arange(m), None, None
     k = int(label.max()) + 1
     non = label < 0
     new_id = np.empty(m, np.int64)
@@ -402,8 +406,7 @@ def collapse_end_components(system: System, rows: np.ndarray | None = None):
     keep_rows = keep_rows[order]
     owner = owner[order]
     counts = np.bincount(owner, minlength=mq)
-    # a collapsed state without exit rows gets one empty row (value 0)
-    empty = np.flatnonzero(counts == 0)
+    empty = np.arange(n_non, mq) if stop_rows else np.flatnonzero(counts == 0)
     sub = system.A[keep_rows].tocoo()
     rows_idx = sub.row
     A_rows = np.concatenate([keep_rows, np.full(empty.size, -1)])
@@ -423,13 +426,13 @@ def collapse_end_components(system: System, rows: np.ndarray | None = None):
     own = A_owner[order2]
     nr = nnz_rows(Aq)
     off = Aq.indices != own[nr]
-    leave = np.where(valid, system.leave[safe], 0.0)
+    leave = np.where(valid, system.leave[safe], 1.0)   # added rows leave to a 0 sink
     offdiag = np.bincount(nr[off], weights=Aq.data[off], minlength=Aq.shape[0]) + leave
     gs = np.concatenate([[0], np.cumsum(np.bincount(own, minlength=mq))])
     states = np.full(mq, -1, np.int64)
     states[new_id[non]] = system.states[non]
     q = System(Aq, b, gs, states, A_rows, closed, offdiag, leave)
-    return q, new_id, label
+    return q, new_id, label, internal
 
 
 
