@@ -457,3 +457,32 @@ def test_gauss_seidel_dtmc_is_a_triangular_sweep_and_estimated():
     jac = reachability_probabilities(m, t, env=SolverEnv(method="value"))
     assert r.iterations < jac.iterations        # Gauss-Seidel needs fewer sweeps
     assert abs(r.values[6] - 0.7) < 1e-3
+
+
+@pytest.mark.parametrize("method", CYCLIC)
+def test_rmax_total_with_zero_reward_end_component(method):
+    # s0 <-> s1 zero-reward cycle; exits: s0 -(1)-> {g,x}/2, s1 -(5)-> g.  Rmax[C] = 5 by
+    # looping to s1 and leaving there (the stay-forever option is worth 0 and loses).
+    b, m = mdp({0: [("to1", {1: 1}), ("out", {"g": .5, "x": .5})],
+                1: [("to0", {0: 1}), ("exit", {"g": 1})],
+                "g": [("g", {"g": 1})], "x": [("x", {"x": 1})]}, init=0,
+               rewards={(0, "out"): 1.0, (1, "exit"): 5.0})
+    rew = m.rewards[""].per_row(m.row_state)
+    r = total_rewards(m, rew, opt="max", env=env(method), scheduler=True)
+    assert r.values[0] == pytest.approx(5.0, rel=1e-6)
+    assert r.values[1] == pytest.approx(5.0, rel=1e-6)
+    d = m.induced_dtmc(r.scheduler)
+    rows = m.group_starts[:-1] + r.scheduler.choices
+    again = total_rewards(d, rew[rows])
+    assert again.values[0] == pytest.approx(5.0, rel=1e-6)
+
+
+def test_rmax_total_infinite_scheduler_visits_the_positive_row():
+    # MEC {0, 1}: 0 has a zero-reward self-loop and a move to 1; 1 has a positive row back
+    b, m = mdp({0: [("stay", {0: 1}), ("go", {1: 1})], 1: [("back", {0: 1})]}, init=0,
+               rewards={(1, "back"): 2.0})
+    rew = m.rewards[""].per_row(m.row_state)
+    r = total_rewards(m, rew, opt="max", scheduler=True)
+    assert np.isinf(r.values).all()
+    rows = m.group_starts[:-1] + r.scheduler.choices
+    assert np.isinf(total_rewards(m.induced_dtmc(r.scheduler), rew[rows]).values[0])
