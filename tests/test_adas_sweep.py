@@ -44,6 +44,12 @@ N_PROPS = {s: len(p) for s, p in resolve_properties().items()}
 ROWS_PER_SCENARIO = sum(N_PROPS.values())
 
 
+def _umask() -> int:
+    um = os.umask(0)
+    os.umask(um)
+    return um
+
+
 def _key(r):
     return (r["driver"], r["v0"], r["v1"], r["x1"], r["system"], r["property"])
 
@@ -179,6 +185,7 @@ def test_rows_columns_and_values_match_direct_checks(serial_rows, tmp_path):
 def test_csv_output_roundtrip(serial_rows, tmp_path):
     out = tmp_path / "r.csv"
     rows = run_sweep(CHEAP[:1], tables=TINY, workers=1, output=out)
+    assert out.stat().st_mode & 0o044 == 0o044 & ~_umask()     # readable like any new file
     with open(out, newline="") as fh:
         header = next(csv.reader(fh))
     assert tuple(header) == COLUMNS
