@@ -22,6 +22,21 @@ def nnz_rows(P: sp.csr_matrix) -> np.ndarray:
     return np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
 
 
+def gather_rows(M: sp.csr_matrix, idx: np.ndarray):
+    """``(indices, data, owner)`` of the stored entries of rows ``idx`` of a CSR matrix, with
+    ``owner`` the position in ``idx`` of each entry's row.  Cheaper than ``M[idx]`` (no new
+    matrix), which matters inside loops over BFS layers."""
+    starts = M.indptr[idx]
+    lengths = M.indptr[idx + 1] - starts
+    total = int(lengths.sum())
+    if total == 0:
+        e = np.zeros(0, np.int64)
+        return M.indices[:0], M.data[:0], e
+    owner = np.repeat(np.arange(idx.size), lengths)
+    pos = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths) + starts[owner]
+    return M.indices[pos], M.data[pos], owner
+
+
 def _cached(model, key, make):
     d = model.__dict__
     if key not in d:
@@ -84,8 +99,7 @@ def back_reach(model, sources: np.ndarray, allowed_rows: np.ndarray | None = Non
     level = 0
     while frontier.size:
         level += 1
-        sub = PT[frontier]
-        rows = sub.indices
+        rows = gather_rows(PT, frontier)[0]
         if allowed_rows is not None:
             rows = rows[allowed_rows[rows]]
         states = np.unique(rs[rows])
@@ -131,13 +145,13 @@ def prob0e(model, phi: np.ndarray, psi: np.ndarray) -> np.ndarray:
     rs = model.row_state
     frontier = np.flatnonzero(psi)
     while frontier.size:
-        rows = np.unique(PT[frontier].indices)
+        rows = np.unique(gather_rows(PT, frontier)[0])
         rows = rows[~hit[rows] & undecided[rs[rows]]]
         hit[rows] = True
-        cnt += np.bincount(rs[rows], minlength=n)
-        new = (cnt == need) & ~Z
-        Z |= new
-        frontier = np.flatnonzero(new)
+        owners, k = np.unique(rs[rows], return_counts=True)   # touched states only
+        cnt[owners] += k
+        frontier = owners[(cnt[owners] == need[owners]) & ~Z[owners]]
+        Z[frontier] = True
     return ~Z
 
 

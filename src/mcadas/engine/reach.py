@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ModelError, UnsupportedError
+from ..errors import ModelError, NumericalError, UnsupportedError
 from ..models.scheduler import Scheduler, StepScheduler
 from . import graph
 from .env import NumericResult, SolverEnv, resolve_env
@@ -99,6 +99,10 @@ class _Outcome:
         self.choice, self.notes = choice, tuple(notes)
 
 
+#: largest cyclic MDP part that ``auto`` tries with policy iteration (sparse LU per step)
+POLICY_ITERATION_LIMIT = 200_000
+
+
 def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
                  collapse_rows: np.ndarray | None = None, collapse: bool = False,
                  initial_choice: np.ndarray | None = None) -> _Outcome:
@@ -151,6 +155,17 @@ def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
     elif method in ("linear", "elimination"):
         raise UnsupportedError(f"method {method!r} applies to DTMCs only; use 'interval', "
                                f"'policy' or 'value' on an MDP")
+    if method == "auto" and not det and m <= POLICY_ITERATION_LIMIT:
+        # cyclic MDP: policy iteration (few exact policy evaluations) and certified bounds;
+        # interval iteration below is the fallback when the certificate fails
+        try:
+            out = solve_system(system, opt, env.with_(method="policy"), kind=kind,
+                               collapse_rows=collapse_rows, collapse=collapse,
+                               initial_choice=initial_choice)
+        except NumericalError:
+            out = None
+        if out is not None and out.accuracy == "bounded":
+            return out
     work, new_id = system, None
     if collapse and not det:
         work, new_id, label, _ = collapse_end_components(system, collapse_rows)

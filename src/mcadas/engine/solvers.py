@@ -15,7 +15,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import NotConvergedError, NumericalError
-from .graph import maximal_end_components, nnz_rows
+from .graph import gather_rows, maximal_end_components, nnz_rows
 from .system import Bellman, System
 
 UNIT_ROUNDOFF = np.finfo(float).eps / 2
@@ -91,28 +91,47 @@ def certify(system: System, opt, x: np.ndarray, env, *, sound_lower: bool = Fals
     error), so the check fails although the guess is good.  Like the verification phase of
     Hartmanns & Kaminski (CAV 2020), the guesses are therefore iterated with ``Phi`` (up to
     ``verify_iterations`` times): the slack of the rewarded states spreads to the others.
-    Any iterate that passes the check is a sound bound; one that crosses ``x`` fails, and
-    so do bounds further apart than the precision."""
+    Any iterate that passes the check is a sound bound (up to the rounding error of the
+    check, which is allowed for); one that crosses ``x`` fails, and so do bounds further
+    apart than the precision."""
     bell = Bellman(system, opt)
     eps = env.precision
     scale = np.maximum(np.abs(x), 0.0)
+    floor = 64 * np.spacing(np.maximum(np.abs(x), 1e-300))
+    # the checks Phi(u) <= u are decided up to the rounding error of computing Phi itself
+    # (the standard bound of a floating-point dot product), nothing more
+    k = int(np.diff(system.A.indptr).max(initial=1)) + 2
+    absA = abs(system.A)
+
+    def slack(v):
+        row = (k + 1) * UNIT_ROUNDOFF * (absA @ np.abs(v) + np.abs(system.b))
+        return np.maximum.reduceat(row, system.gs[:-1]) if row.size else row
+
+    guesses = []
+    # A constant shift keeps Phi(x + c) <= Phi(x) + c exactly (rows are substochastic), so
+    # it certifies an exact fixpoint (policy iteration) at once, if c beats the rounding.
+    pos = scale[scale > 0]
+    c = eps * (float(pos.min()) if env.relative and pos.size else 1.0) * 0.25
+    if c > 0 and (c >= floor).all():
+        guesses.append(np.full_like(x, c))
     for frac in (0.25, 0.05, 0.01):
         delta = (eps * scale if env.relative else np.full_like(x, eps)) * frac
-        delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(x), 1e-300)))
+        guesses.append(np.maximum(delta, floor))
+    for delta in guesses:
         u = x if sound_upper else x + delta
         l = x if sound_lower else np.maximum(x - delta, 0.0)
         ok_u, ok_l = sound_upper, sound_lower
         for _ in range(verify_iterations + 1):
             if not ok_u:
                 bu = bell(u)
-                ok_u = bool((bu <= u).all())
+                ok_u = bool((bu <= u + slack(u)).all())
                 if not ok_u:
                     u = bu
                     if (u < x).any():
                         break
             if not ok_l:
                 bl = bell(l)
-                ok_l = bool((bl >= l).all())
+                ok_l = bool((bl >= l - slack(l)).all())
                 if not ok_l:
                     l = bl
                     if (l > x).any():
@@ -237,13 +256,18 @@ def acyclic_layers(system: System):
     frontier = np.flatnonzero(outdeg == 0)
     L = 0
     done = 0
+    # Kahn's peeling; each round touches only the predecessors of the frontier, so long
+    # chains (thousands of layers) cost O(edges) overall
     while frontier.size:
         layer[frontier] = L
         done += frontier.size
-        sub = T[frontier]
-        dec = np.bincount(sub.indices, weights=sub.data, minlength=m).astype(np.int64)
-        outdeg = outdeg - dec
-        frontier = np.flatnonzero((outdeg == 0) & (layer == -1) & (dec > 0))
+        ind, dat, _ = gather_rows(T, frontier)
+        preds = np.unique(ind)
+        if preds.size:
+            w = np.bincount(np.searchsorted(preds, ind), weights=dat,
+                            minlength=preds.size).astype(np.int64)
+            outdeg[preds] -= w
+        frontier = preds[(outdeg[preds] == 0) & (layer[preds] == -1)]
         L += 1
     if done < m:
         return None
@@ -261,6 +285,8 @@ def acyclic_solve(system: System, opt, layer: np.ndarray):
     rs = system.row_state
     nr = nnz_rows(A)
     off = A.indices != rs[nr]
+    if system.deterministic and (system.offdiag > 0).all():
+        return _acyclic_triangular(system, layer, nr, off), np.zeros(m, np.int64)
     row_layer = layer[rs]
     order = np.argsort(row_layer, kind="stable")
     keep_entries = off
@@ -300,6 +326,24 @@ def acyclic_solve(system: System, opt, layer: np.ndarray):
         glob_rows = order[a + np.minimum(first, b - a - 1)]
         choice[states] = glob_rows - system.gs[states]
     return x, choice
+
+
+def _acyclic_triangular(system: System, layer, nr, off):
+    """The acyclic pass for one row per state as one compiled triangular solve: in
+    topological order ``(D - A_off) x = b`` is lower triangular, and forward substitution
+    performs exactly the subtraction-free divisions of the layer sweep, without a Python
+    step per layer (chains with thousands of layers)."""
+    m = system.m
+    order = np.argsort(layer, kind="stable")
+    pos = np.empty(m, np.int64)
+    pos[order] = np.arange(m)
+    A = system.A
+    rows = np.concatenate([pos[nr[off]], np.arange(m)])
+    cols = np.concatenate([pos[A.indices[off]], np.arange(m)])
+    vals = np.concatenate([-A.data[off], system.offdiag[order]])
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(m, m))
+    y = spla.spsolve_triangular(M, system.b[order], lower=True)
+    return y[pos]
 
 
 # ----------------------------------------------------------------------------- policy it.

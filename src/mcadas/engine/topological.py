@@ -12,7 +12,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .env import weakest
-from .graph import nnz_rows
+from .graph import gather_rows, nnz_rows
 from .system import System
 
 
@@ -36,10 +36,9 @@ def _layers(system: System):
     L = 0
     while frontier.size:
         clayer[frontier] = L
-        sub = CT[frontier]
-        dec = np.bincount(sub.indices, minlength=ncomp)
-        outdeg -= dec
-        frontier = np.flatnonzero((outdeg == 0) & (clayer == -1) & (dec > 0))
+        preds, k = np.unique(gather_rows(CT, frontier)[0], return_counts=True)
+        outdeg[preds] -= k
+        frontier = preds[(outdeg[preds] == 0) & (clayer[preds] == -1)]
         L += 1
     return clayer[lab], L
 
