@@ -30,6 +30,7 @@ import io
 import math
 import os
 import re
+import sys
 import tempfile
 import time
 from collections.abc import Iterable, Sequence
@@ -426,8 +427,22 @@ def _load_tables(spec):
     return get_tables(None if spec is None else spec)
 
 
+def _die_with_parent() -> None:
+    """Linux: a worker gets SIGTERM when the sweep process dies (even by SIGKILL)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _init_worker(tables_spec, human_spec) -> None:
     """ProcessPoolExecutor initializer: load the tables once per worker process."""
+    _die_with_parent()
     _WORKER["tables"] = _load_tables(tables_spec)
     _WORKER["human"] = (_WORKER["tables"] if human_spec is _SAME
                         else _load_tables(human_spec))
