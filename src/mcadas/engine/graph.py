@@ -102,8 +102,8 @@ def back_reach(model, sources: np.ndarray, allowed_rows: np.ndarray | None = Non
         rows = gather_rows(PT, frontier)[0]
         if allowed_rows is not None:
             rows = rows[allowed_rows[rows]]
-        states = np.unique(rs[rows])
-        states = states[~reached[states]]
+        states = rs[rows]
+        states = np.unique(states[~reached[states]])   # filter first: unique is the cost
         reached[states] = True
         if distances:
             dist[states] = level
@@ -145,8 +145,8 @@ def prob0e(model, phi: np.ndarray, psi: np.ndarray) -> np.ndarray:
     rs = model.row_state
     frontier = np.flatnonzero(psi)
     while frontier.size:
-        rows = np.unique(gather_rows(PT, frontier)[0])
-        rows = rows[~hit[rows] & undecided[rs[rows]]]
+        rows = gather_rows(PT, frontier)[0]
+        rows = np.unique(rows[~hit[rows] & undecided[rs[rows]]])
         hit[rows] = True
         owners, k = np.unique(rs[rows], return_counts=True)   # touched states only
         cnt[owners] += k

@@ -105,7 +105,8 @@ POLICY_ITERATION_LIMIT = 200_000
 
 def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
                  collapse_rows: np.ndarray | None = None, collapse: bool = False,
-                 initial_choice: np.ndarray | None = None) -> _Outcome:
+                 initial_choice: np.ndarray | None = None,
+                 layers: np.ndarray | None = None) -> _Outcome:
     """Solve ``x = opt(A x + b)`` on a system with the configured method.
 
     ``kind`` is ``prob`` (values in [0, 1]; upper bound 1 for interval iteration) or
@@ -121,7 +122,8 @@ def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
                         choice=np.zeros(0, np.int64))
     det = system.deterministic
     if method in ("auto", "acyclic", "topological"):
-        layers = acyclic_layers(system)
+        if layers is None:
+            layers = acyclic_layers(system)
         if layers is not None:
             x, choice = acyclic_solve(system, opt, layers)
             return _Outcome(x, x, x, "exact", "acyclic", int(layers.max()) + 1, choice)
@@ -254,10 +256,22 @@ def until_probabilities(model, phi, psi, *, opt: str | None = None,
         yes = graph.prob1a(model, phi, psi, no)
     else:
         no = graph.prob0a(model, phi, psi)
-        yes = graph.prob1e(model, phi, psi, no)
-    maybe = ~(yes | no)
-    system = make_system(model, maybe, yes.astype(float))
-    out = solve_system(system, opt, env, kind="prob", collapse=(opt == "max"))
+        yes = None
+        if env.method in ("auto", "acyclic", "topological"):
+            # Prob1E is a nested fixpoint (several BFS rounds); when the undecided part is
+            # acyclic the backward pass is exact without it, so skip it
+            maybe = ~(psi | no)
+            system = make_system(model, maybe, psi.astype(float))
+            layers = acyclic_layers(system)
+            if layers is not None:
+                yes = psi
+                out = solve_system(system, opt, env, kind="prob", layers=layers)
+        if yes is None:
+            yes = graph.prob1e(model, phi, psi, no)
+    if opt != "max" or yes is not psi:
+        maybe = ~(yes | no)
+        system = make_system(model, maybe, yes.astype(float))
+        out = solve_system(system, opt, env, kind="prob", collapse=(opt == "max"))
     values, lower, upper = _clip01(*_assemble(model, maybe, yes, out))
     sched = None
     if scheduler and model.is_mdp:
