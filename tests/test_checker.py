@@ -219,3 +219,25 @@ def test_cli_bad_property_exit_2_one_line(tmp_path, capsys):
     rc = main(["check", str(model), "P=? [F x==1]"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "=" in err[0]
+
+
+def test_check_many_batches_deadlines_with_published_values(explicit):
+    adas = mcadas.load_model(explicit / "adas_v5_2_25_15_50" / "out.tra")
+    props = ["Pmin=? [F crashed]", "Pmax=? [F x=500 & t<20]", "Pmax=? [F x=500 & t<21]",
+             "Pmax=? [F x=500]", "Pmax=? [F nosuch]"]
+    res = mcadas.check_many(adas, props, errors="return")
+    assert res[0].value == pytest.approx(0.241970562, abs=1e-7)
+    assert res[1].value == pytest.approx(0.600419302, abs=1e-7)
+    assert res[2].value == pytest.approx(0.75615121, abs=1e-7)
+    assert res[3].value == pytest.approx(0.758029438, abs=1e-7)
+    assert res[2].method == "acyclic (batched)" and res[2].accuracy == "exact"
+    assert isinstance(res[4], UnknownNameError)
+    with pytest.raises(UnknownNameError):
+        mcadas.check_many(adas, props)
+
+
+def test_check_many_on_cyclic_models_falls_back_to_single_checks():
+    m = die()
+    res = mcadas.check_many(m, ['P=? [F "six"]', 'P=? [F d=5]', 'P=? [F "done"]'])
+    assert [r.value for r in res] == pytest.approx([1 / 6, 1 / 6, 1.0])
+    assert all(r.method != "acyclic (batched)" for r in res)

@@ -9,9 +9,9 @@ from .errors import (FormatError, McadasError, ModelError, NotConvergedError, Nu
 from .models import Dtmc, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
 from .engine import SolverEnv
 from .results import CheckResult
-from .api import check, check_all, example_path, load_model
+from .api import check, check_all, check_many, example_path, load_model
 
-__all__ = ["CheckResult", "SolverEnv", "check", "check_all", "example_path", "load_model",
+__all__ = ["CheckResult", "SolverEnv", "check", "check_all", "check_many", "example_path", "load_model",
            "Dtmc", "FormatError", "Mdp", "McadasError", "ModelBuilder", "ModelError",
            "NotConvergedError", "NumericalError", "PropertyError", "PropertySyntaxError",
            "RewardModel", "Scheduler", "StepScheduler", "UnknownNameError", "UnsupportedError",

@@ -20,7 +20,7 @@ from .pctl.checker import Checker
 from .pctl.parser import parse_properties, parse_property
 from .results import CheckResult
 
-__all__ = ["check", "check_all", "load_model", "example_path"]
+__all__ = ["check", "check_all", "check_many", "load_model", "example_path"]
 
 
 def _model(model_or_path):
@@ -71,6 +71,27 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
                    scheduler=scheduler).check(node, text)
 
 
+def check_many(model_or_path, properties, *, constants: dict | None = None,
+               env: SolverEnv | None = None, method: str | None = None,
+               precision: float | None = None, relative: bool | None = None,
+               scheduler: bool = False, errors: str = "raise") -> list:
+    """Check a list of properties (strings or parsed nodes) on one model.
+
+    Same results as calling :func:`check` for each, but plain reachability queries with the
+    same min/max (``Pmax=? [F x=500 & t<T]`` for many T) are answered in one batched
+    backward pass on models whose only cycles are self-loops.  With ``errors="return"`` a
+    property that cannot be checked gives its exception in place of a result.
+    """
+    model = _model(model_or_path)
+    nodes = [parse_property(p) if isinstance(p, str) else p for p in properties]
+    texts = [str(n) for n in nodes]
+    if constants:
+        nodes = [A.substitute(n, constants) for n in nodes]
+    checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),
+                      scheduler=scheduler)
+    return checker.check_many(nodes, texts, errors=errors)
+
+
 def check_all(model_or_path, properties, *, constants: dict | None = None, **kw
               ) -> list[CheckResult]:
     """Check every property of a property file's text (or a list of property strings)."""
@@ -81,4 +102,4 @@ def check_all(model_or_path, properties, *, constants: dict | None = None, **kw
         constants = {**pf.constant_values(constants)}
     else:
         props = list(properties)
-    return [check(model, p, constants=constants, **kw) for p in props]
+    return check_many(model, props, constants=constants, **kw)

@@ -475,7 +475,7 @@ def _base_row(scen, system, prop) -> dict:
 
 def _run_scenario(task, tables, human_tables) -> tuple[int, list[dict]]:
     """Build each system's model once and check all its properties: ``(index, rows)``."""
-    from ..api import check
+    from ..api import check_many
     from .assist import Interventions, build_adas_mdp
     from .driver import build_human_dtmc
     from .scenario import Scenario
@@ -501,7 +501,13 @@ def _run_scenario(task, tables, human_tables) -> tuple[int, list[dict]]:
             except Exception as e:  # noqa: BLE001
                 build_err = _err_text(e)
             build_s = time.perf_counter() - t0
-        for text in texts:
+        results = [None] * len(texts)
+        if model is not None:
+            # one call for all properties: reachability deadlines share one backward pass
+            results = check_many(model, texts, errors="return",
+                                 constants={"length": scenario.length,
+                                            "max_time": scenario.horizon_for(system)})
+        for text, r in zip(texts, results):
             row = _base_row(scen, system, text)
             row["build_seconds"] = build_s
             if model is None:
@@ -511,10 +517,9 @@ def _run_scenario(task, tables, human_tables) -> tuple[int, list[dict]]:
             row["states"] = int(model.n_states)
             row["transitions"] = int(model.n_transitions)
             row["choices"] = int(getattr(model, "n_choices", model.n_states))
-            t0 = time.perf_counter()
             try:
-                r = check(model, text, constants={"length": scenario.length,
-                                                  "max_time": scenario.horizon_for(system)})
+                if isinstance(r, Exception):
+                    raise r
                 v = r.value
                 if isinstance(v, (bool, np.bool_)):
                     row["value"] = bool(v)
@@ -526,7 +531,7 @@ def _run_scenario(task, tables, human_tables) -> tuple[int, list[dict]]:
                 row["accuracy"] = r.accuracy
             except Exception as e:  # noqa: BLE001
                 row["error"] = _err_text(e)
-            row["seconds"] = time.perf_counter() - t0
+            row["seconds"] = None if isinstance(r, Exception) else r.time_s
             rows.append(row)
     return index, rows
 

@@ -15,12 +15,13 @@ from .env import DEFAULT_ENV, METHODS, NumericResult, SolverEnv
 from .reach import (bounded_until_probabilities, conditional_reachability,
                     expected_terminal_values, cumulative_rewards, instantaneous_rewards,
                     long_run_rewards, next_probabilities, reachability_probabilities,
+                    reachability_probabilities_many,
                     reachability_rewards, row_rewards, steady_state_probabilities,
                     total_rewards, until_probabilities)
 
 __all__ = ["DEFAULT_ENV", "METHODS", "NumericResult", "SolverEnv",
            "bounded_until_probabilities", "conditional_reachability",
            "expected_terminal_values", "cumulative_rewards", "instantaneous_rewards",
-           "long_run_rewards", "next_probabilities", "reachability_probabilities",
+           "long_run_rewards", "next_probabilities", "reachability_probabilities", "reachability_probabilities_many",
            "reachability_rewards", "row_rewards", "steady_state_probabilities",
            "total_rewards", "until_probabilities"]

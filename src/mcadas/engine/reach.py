@@ -24,7 +24,7 @@ __all__ = ["until_probabilities", "reachability_probabilities", "next_probabilit
            "bounded_until_probabilities", "reachability_rewards", "cumulative_rewards",
            "instantaneous_rewards", "total_rewards", "steady_state_probabilities",
            "long_run_rewards", "row_rewards", "solve_system", "conditional_reachability",
-           "expected_terminal_values"]
+           "expected_terminal_values", "reachability_probabilities_many"]
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -834,3 +834,65 @@ def conditional_reachability(model, goal, condition, *, env=None) -> NumericResu
         "the condition has probability 0 in an initial state: the value is undefined (nan)",)
     return NumericResult(v, l, u, acc, "conditional (" + both.method + ")",
                          ya.iterations + yb.iterations + both.iterations, None, notes)
+
+
+# ----------------------------------------------------------------------------- batches
+def reachability_probabilities_many(model, targets, *, opt=None) -> NumericResult | None:
+    """P(F target_j) for several targets at once (``targets``: n x k boolean), exact, when
+    the model's only cycles are self-loops (as in the ADAS models); ``None`` otherwise.
+
+    One backward pass over the topological layers handles all k columns together (a sparse
+    matrix times an n x k block per layer), so k deadlines cost little more than one.  No
+    graph precomputation is needed on such models: a row that only loops on its state is
+    worth 0 (staying forever never reaches the target), which is right for min and max.
+    """
+    opt = _opt(model, opt)
+    targets = np.asarray(targets, bool)
+    if targets.ndim != 2 or targets.shape[0] != model.n_states:
+        raise ModelError(f"targets must be an n_states x k boolean array")
+    n, k = targets.shape
+    plan = model.__dict__.get("_acyclic_plan")
+    if plan is None:
+        system = make_system(model, np.ones(n, bool), np.zeros(n))
+        layers = acyclic_layers(system)
+        plan = False if layers is None else _layer_plan(system, layers)
+        object.__setattr__(model, "_acyclic_plan", plan)
+    if plan is False:
+        return None
+    Ap, den, rsp, bounds = plan
+    X = np.zeros((n, k))
+    reduce = None if opt is None else (np.maximum if opt == "max" else np.minimum)
+    dead_all = den <= 0
+    for a, b in bounds:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            V = (Ap[a:b] @ X) / den[a:b, None]
+        dead = dead_all[a:b]
+        if dead.any():
+            V[dead] = 0.0
+        owners = rsp[a:b]
+        starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
+        states = owners[starts]
+        red = V[starts] if reduce is None else reduce.reduceat(V, starts, axis=0)
+        X[states] = np.where(targets[states], 1.0, red)
+    X = np.where(targets, 1.0, np.clip(X, 0.0, 1.0))
+    return NumericResult(X, X, X, "exact", "acyclic (batched)", len(bounds))
+
+
+def _layer_plan(system: System, layers: np.ndarray):
+    """Rows sorted by the layer of their state, with the self-loops removed (they are
+    divided out through ``den``, the subtraction-free probability of leaving the state)."""
+    import scipy.sparse as sp
+
+    from .graph import nnz_rows
+
+    A = system.A
+    rs = system.row_state
+    nr = nnz_rows(A)
+    off = A.indices != rs[nr]
+    Aoff = sp.csr_matrix((A.data[off], A.indices[off], np.concatenate(
+        [[0], np.cumsum(np.bincount(nr[off], minlength=A.shape[0]))])), shape=A.shape)
+    row_layer = layers[rs]
+    order = np.argsort(row_layer, kind="stable")
+    edges = np.searchsorted(row_layer[order], np.arange(int(layers.max(initial=-1)) + 2))
+    bounds = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    return Aoff[order], system.offdiag[order], rs[order], bounds

@@ -88,6 +88,54 @@ class Checker:
             iterations=iters, time_s=time.perf_counter() - t0, states=model.n_states,
             initial_states=init, scheduler=sched, notes=notes)
 
+    def check_many(self, nodes, texts=None, *, errors: str = "raise"):
+        """Check several properties; plain reachability queries ``P=? [F phi]`` with the same
+        min/max are answered together by one batched backward pass when the model's only
+        cycles are self-loops (e.g. the liveness deadlines T = 16..26 of the ADAS models).
+        With ``errors="return"`` a property that cannot be checked yields its exception in
+        place of a result."""
+        texts = list(texts) if texts is not None else [str(n) for n in nodes]
+        out: list = [None] * len(nodes)
+        groups: dict = {}
+        if not self.want_scheduler:
+            for i, node in enumerate(nodes):
+                if (isinstance(node, A.ProbOp) and node.bound is None
+                        and isinstance(node.path, A.Eventually) and node.path.bound is None
+                        and not any(isinstance(x, (A.ProbOp, A.RewardOp, A.SteadyOp,
+                                                   A.Filter, A.Multi))
+                                    for x in A.iter_nodes(node.path.operand))):
+                    groups.setdefault(node.opt if self.model.is_mdp else None, []).append(i)
+        for opt, idx in groups.items():
+            if len(idx) < 2 or (self.model.is_mdp and opt is None):
+                continue
+            try:
+                t0 = time.perf_counter()
+                masks = np.stack([self._mask(nodes[i].path.operand) for i in idx], axis=1)
+                r = engine.reachability_probabilities_many(self.model, masks, opt=opt)
+            except Exception:  # noqa: BLE001 - fall back to one at a time (and its errors)
+                continue
+            if r is None:
+                continue
+            dt = (time.perf_counter() - t0) / len(idx)
+            init = self.model.initial_states
+            for j, i in enumerate(idx):
+                v = r.values[:, j]
+                iv = v[init]
+                value = float(iv[0]) if iv.size == 1 else (float(iv.min()), float(iv.max()))
+                out[i] = CheckResult(property=texts[i], values=v, value=value, lower=v,
+                                     upper=v, accuracy=r.accuracy, method=r.method,
+                                     iterations=r.iterations, time_s=dt,
+                                     states=self.model.n_states, initial_states=init)
+        for i, node in enumerate(nodes):
+            if out[i] is None:
+                try:
+                    out[i] = self.check(node, texts[i])
+                except Exception as e:  # noqa: BLE001
+                    if errors == "raise":
+                        raise
+                    out[i] = e
+        return out
+
     # -------------------------------------------------------------- dispatch
     def _values(self, node: A.Expr, top: bool = False) -> _Values:
         if isinstance(node, (A.ProbOp, A.RewardOp, A.SteadyOp)):
