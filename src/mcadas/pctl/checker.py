@@ -108,12 +108,19 @@ class Checker:
         for opt, idx in groups.items():
             if len(idx) < 2 or (self.model.is_mdp and opt is None):
                 continue
-            try:
-                t0 = time.perf_counter()
-                masks = np.stack([self._mask(nodes[i].path.operand) for i in idx], axis=1)
-                r = engine.reachability_probabilities_many(self.model, masks, opt=opt)
-            except Exception:  # noqa: BLE001 - fall back to one at a time (and its errors)
+            t0 = time.perf_counter()
+            masks, ok = [], []
+            for i in idx:
+                try:
+                    masks.append(self._mask(nodes[i].path.operand))
+                    ok.append(i)
+                except Exception:  # noqa: BLE001 - checked alone below, with its error
+                    pass
+            if len(ok) < 2:
                 continue
+            idx = ok
+            r = engine.reachability_probabilities_many(self.model, np.stack(masks, axis=1),
+                                                       opt=opt)
             if r is None:
                 continue
             dt = (time.perf_counter() - t0) / len(idx)
