@@ -27,17 +27,7 @@ from mcadas.adas.driver import build_human_dtmc
 from mcadas.adas.scenario import Scenario
 from mcadas.adas.tables import load_tables
 
-DEFAULT_TABLES = (Path(__file__).resolve().parents[1].parent / "shared" / "reference"
-                  / "cbc_adas" / "tables")
-
-
-def best_of(fn, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+from _common import DEFAULT_TABLES, best_of  # noqa: E402
 
 
 def baseline(model, repeat):

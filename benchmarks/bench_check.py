@@ -34,16 +34,7 @@ import numpy as np
 import mcadas
 from mcadas.models.io import write_drn
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-
-
-def best_of(fn, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+from _common import SHARED, best_of  # noqa: E402
 
 
 def spmv_time(model, repeat=20):
