@@ -281,13 +281,22 @@ def until_probabilities(model, phi, psi, *, opt: str | None = None,
                          sched, out.notes)
 
 
-def _optimal_rows(model, values, opt, tol):
-    q = model.transitions @ values
-    rs = model.row_state
-    red = (np.maximum if opt == "max" else np.minimum).reduceat(q, model.group_starts[:-1])
-    if opt == "max":
-        return q >= red[rs] - tol
-    return q <= red[rs] + tol
+def _full_bellman(model, opt, rewards=None) -> Bellman:
+    """The Bellman operator on the whole model (scheduler extraction and one-step
+    operators use the same operator as the solvers)."""
+    n = model.n_states
+    return Bellman(make_system(model, np.ones(n, bool), np.zeros(n), rewards), opt)
+
+
+def _optimal_rows(model, values, opt, tol, rewards=None, allowed=None):
+    """Rows whose one-step value is within ``tol`` of the best of their state (infinite
+    values count as 0; rows outside ``allowed`` never qualify)."""
+    bell = _full_bellman(model, opt, rewards)
+    q = bell.q(np.where(np.isinf(values), 0.0, values))
+    if allowed is not None:
+        q = np.where(allowed, q, np.inf if opt == "min" else -np.inf)
+    good = bell.optimal_rows(q, bell.reduce(q), tol)
+    return good if allowed is None else good & allowed
 
 
 def _until_scheduler(model, phi, psi, yes, no, maybe, values, out, system, opt, env):
@@ -336,21 +345,13 @@ def next_probabilities(model, psi, *, opt=None, scheduler=False) -> NumericResul
     """P(X psi): one step, exact."""
     opt = _opt(model, opt)
     psi = _mask(model, psi, "psi")
-    q = model.transitions @ psi.astype(float)
-    v, ch = _reduce_rows(model, q, opt)
+    bell = _full_bellman(model, opt)
+    q = bell.q(psi.astype(float))
+    v = bell.reduce(q)
+    ch = bell.argopt(q, v)
     v = np.clip(v, 0, 1)
     return NumericResult(v, v, v, "exact", "one step", 1,
                          Scheduler(ch) if scheduler and model.is_mdp else None)
-
-
-def _reduce_rows(model, q, opt):
-    if opt is None:
-        return q[model.group_starts[:-1]] if model.is_mdp else q, np.zeros(model.n_states,
-                                                                             np.int64)
-    red = (np.maximum if opt == "max" else np.minimum).reduceat(q, model.group_starts[:-1])
-    good = (q >= red[model.row_state]) if opt == "max" else (q <= red[model.row_state])
-    first = graph.group_first(model, good)
-    return red, first - model.group_starts[:-1]
 
 
 # ----------------------------------------------------------------------------- bounded
@@ -537,16 +538,10 @@ def _reward_scheduler(model, target, inf, maybe, values, out, system, opt, env, 
     n = model.n_states
     choice = np.zeros(n, np.int64)
     vfin = np.where(np.isinf(values), 0.0, values)
-    q = model.transitions @ vfin + rewards
     rs = model.row_state
-    if allowed is not None:
-        q = np.where(allowed, q, np.inf)
-    red = (np.maximum if opt == "max" else np.minimum).reduceat(q, model.group_starts[:-1])
     tol = 0.0 if out.accuracy == "exact" else 2 * env.precision * max(1.0, float(
         np.max(vfin, initial=0)))
-    good = (q >= red[rs] - tol - 1e-12) if opt == "max" else (q <= red[rs] + tol + 1e-12)
-    if allowed is not None:
-        good &= allowed
+    good = _optimal_rows(model, values, opt, tol + 1e-12, rewards, allowed)
     if opt == "min":
         ch, ok = _progress_choice(model, target, good & maybe[rs], maybe)
         first = graph.group_first(model, good)
@@ -661,10 +656,8 @@ def _total_max_scheduler(model, rewards, values, inf, maybe, system, work, new_i
     choice = np.zeros(n, np.int64)
     tol = 0.0 if out.accuracy == "exact" else 2 * env.precision * max(1.0, float(
         np.max(np.where(np.isinf(values), 0, values), initial=0)))
-    vfin = np.where(np.isinf(values), 0.0, values)
-    q = model.transitions @ vfin + rewards
-    red = np.maximum.reduceat(q, gs[:-1])
-    first = graph.group_first(model, q >= red[rs] - tol - 1e-12)
+    first = graph.group_first(model, _optimal_rows(model, values, "max", tol + 1e-12,
+                                                   rewards))
     choice = np.where(maybe & (first >= 0), first - gs[:-1], choice)
     if inf.any():  # reach a positive end component and circle in it forever
         label, internal = graph.maximal_end_components(model, np.ones(n, bool))
