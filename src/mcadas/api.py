@@ -13,7 +13,6 @@ import os
 from pathlib import Path
 
 from .engine.env import SolverEnv, resolve_env
-from .errors import UserError
 from .models.io import example_path, load_model
 from .pctl import ast as A
 from .pctl.checker import Checker

@@ -138,7 +138,7 @@ def _clamp_speed(v):
 def _successors(S: np.ndarray, R: _Rules) -> tuple:
     """All branches out of the states ``S`` (one row per state), vectorised by case."""
     out = _Branches()
-    t, x, v, a, lane = S[:, T], S[:, X], S[:, V], S[:, A], S[:, LANE]
+    t, x, v, lane = S[:, T], S[:, X], S[:, V], S[:, LANE]
     L, H = R.length, R.horizon
     alive = S[:, CR] == 0
     x1 = R.x1 + R.v1 * t

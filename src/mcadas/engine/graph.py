@@ -88,7 +88,6 @@ def back_reach(model, sources: np.ndarray, allowed_rows: np.ndarray | None = Non
     With ``distances=True`` also returns the BFS distance (in steps) to the sources
     (``-1`` for states that cannot reach them).
     """
-    n = model.n_states
     reached = sources.copy()
     dist = np.where(sources, 0, -1) if distances else None
     if not sources.any():

@@ -321,8 +321,6 @@ def _until_scheduler(model, phi, psi, yes, no, maybe, values, out, system, opt, 
     choice = np.where(ok_yes, yes_sched, choice)
     if maybe.any():
         if out.method == "acyclic" and out.choice is not None:
-            opt_rows = np.zeros(model.n_choices, bool)
-            opt_rows[model.group_starts[system.states] + out.choice] = True
             # acyclic choices never pick a pure self-loop: they already make progress
             choice[system.states] = out.choice
         else:
@@ -355,7 +353,7 @@ def next_probabilities(model, psi, *, opt=None, scheduler=False) -> NumericResul
 
 
 # ----------------------------------------------------------------------------- bounded
-def _bounded_iterate(model, system, opt, k, x0, scheduler, fixed_outside=None):
+def _bounded_iterate(model, system, opt, k, x0, scheduler):
     """k applications of the Bellman operator on ``system`` from ``x0``, recording the
     step-dependent optimal choices (ties broken towards the previous choice)."""
     bell = Bellman(system, opt)
@@ -622,11 +620,7 @@ def _total_rewards_max(model, rewards, env, scheduler):
     n = model.n_states
     rs = model.row_state
     positive = rewards > 0
-    label, internal = graph.maximal_end_components(model, np.ones(n, bool))
-    k = int(label.max()) + 1
-    pos_mec = np.zeros(max(k, 1), bool)
-    pos_mec[label[rs[internal & positive]]] = True
-    in_pos = (label >= 0) & pos_mec[np.maximum(label, 0)]
+    in_pos, internal = _positive_end_components(model, positive)
     inf = ~graph.prob0a(model, np.ones(n, bool), in_pos)
     pos_states = np.zeros(n, bool)
     pos_states[rs[positive]] = True
@@ -643,13 +637,24 @@ def _total_rewards_max(model, rewards, env, scheduler):
     sched = None
     if scheduler and model.is_mdp:
         sched = Scheduler(_total_max_scheduler(model, rewards, values, inf, maybe, system,
-                                               work, new_id, lab, sys_internal, out, env))
+                                               work, new_id, lab, sys_internal, out, env,
+                                               in_pos, internal))
     return NumericResult(values, lower, upper, out.accuracy, out.method, out.iterations,
                          sched, out.notes)
 
 
+def _positive_end_components(model, positive_rows):
+    """States of maximal end components with a positive-reward internal row, and the
+    internal rows of all maximal end components."""
+    rs = model.row_state
+    label, internal = graph.maximal_end_components(model, np.ones(model.n_states, bool))
+    pos_mec = np.zeros(max(int(label.max()) + 1, 1), bool)
+    pos_mec[label[rs[internal & positive_rows]]] = True
+    return (label >= 0) & pos_mec[np.maximum(label, 0)], internal
+
+
 def _total_max_scheduler(model, rewards, values, inf, maybe, system, work, new_id, lab,
-                         sys_internal, out, env):
+                         sys_internal, out, env, in_pos, internal):
     n = model.n_states
     gs = model.group_starts
     rs = model.row_state
@@ -660,12 +665,7 @@ def _total_max_scheduler(model, rewards, values, inf, maybe, system, work, new_i
                                                    rewards))
     choice = np.where(maybe & (first >= 0), first - gs[:-1], choice)
     if inf.any():  # reach a positive end component and circle in it forever
-        label, internal = graph.maximal_end_components(model, np.ones(n, bool))
         positive = rewards > 0
-        k = int(label.max()) + 1
-        pos_mec = np.zeros(max(k, 1), bool)
-        pos_mec[label[rs[internal & positive]]] = True
-        in_pos = (label >= 0) & pos_mec[np.maximum(label, 0)]
         ch, ok = _progress_choice(model, in_pos, np.ones(model.n_choices, bool), inf & ~in_pos)
         choice = np.where(ok, ch, choice)
         # inside a positive MEC: states with a positive internal row play it; the others move
@@ -842,7 +842,7 @@ def reachability_probabilities_many(model, targets, *, opt=None) -> NumericResul
     opt = _opt(model, opt)
     targets = np.asarray(targets, bool)
     if targets.ndim != 2 or targets.shape[0] != model.n_states:
-        raise ModelError(f"targets must be an n_states x k boolean array")
+        raise ModelError("targets must be an n_states x k boolean array")
     n, k = targets.shape
     plan = model.__dict__.get("_acyclic_plan")
     if plan is None:
