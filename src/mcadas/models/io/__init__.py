@@ -23,12 +23,13 @@ from ...errors import UserError
 from ..model import DEFAULT_ROW_TOLERANCE, Model
 from ._drn import read_drn, write_drn
 from ._npz import FORMAT_VERSION, read_npz, write_npz
-from ._prism import (DEFAULT_REWARD_NAME, read_prism_explicit, sibling_files,
+from ._prism import (DEFAULT_REWARD_NAME, prism_paths, read_prism_explicit, sibling_files,
                      write_prism_explicit)
 
 __all__ = ["DEFAULT_REWARD_NAME", "FORMATS", "FORMAT_VERSION", "example_path", "examples",
-           "format_of", "load_model", "read_drn", "read_npz", "read_prism_explicit",
-           "save_model", "sibling_files", "write_drn", "write_npz", "write_prism_explicit"]
+           "format_of", "load_model", "prism_paths", "read_drn", "read_npz",
+           "read_prism_explicit", "save_model", "sibling_files", "write_drn", "write_npz",
+           "write_prism_explicit"]
 
 #: extension -> format name
 FORMATS = {".npz": "npz", ".tra": "prism", ".drn": "drn"}
