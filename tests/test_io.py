@@ -482,8 +482,9 @@ def test_drn_written_by_storm_read_by_mcadas(tmp_path, shared_dir, prism_file):
     m = read_drn(tmp_path / "s.drn")
     assert (m.n_states, m.n_choices, m.n_transitions) == \
         (sm.nr_states, sm.nr_choices, sm.nr_transitions)
-    assert _our_matrix(m) == pytest.approx(_storm_matrix(sm)) or \
-        [(r, c) for r, c, _ in _our_matrix(m)] == [(r, c) for r, c, _ in _storm_matrix(sm)]
+    assert [(r, c) for r, c, _ in _our_matrix(m)] == [(r, c) for r, c, _ in _storm_matrix(sm)]
+    assert np.allclose([p for *_, p in _our_matrix(m)], [p for *_, p in _storm_matrix(sm)],
+                       rtol=0, atol=1e-15)
     for name in sm.labeling.get_labels():
         got = np.flatnonzero(m.labels[name]).tolist() if name in m.labels else []
         assert got == sorted(sm.labeling.get_states(name)), name
