@@ -1,6 +1,7 @@
 """Vectorised parsing of whitespace-separated numeric tables, with cheap error location.
 
-The trick: every newline is replaced by ``" nan\\n"`` so that a single C-level
+Fast path: numpy's C tokenizer (``np.loadtxt``) for regular tables.  Careful path: every
+newline is replaced by ``" nan\\n"`` so that a single C-level
 ``np.fromstring`` pass yields all numbers *and* a NaN marker at each line end.  The distances
 between markers are the per-line column counts, so the row structure is checked without any
 Python loop.  Only when something is wrong do we re-scan (in chunks, then line by line inside
@@ -9,6 +10,7 @@ the first failing chunk) to name the offending line.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import tempfile
@@ -44,19 +46,20 @@ class Rows:
     def int_col(self, j: int, what: str, lo: int = 0, hi: int | None = None) -> np.ndarray:
         """Column ``j`` as int64, checked to be integral and in ``lo..hi-1``."""
         col = self.values[:, j]
-        bad = col != np.floor(col)  # also catches NaN/inf
+        with np.errstate(invalid="ignore"):
+            ci = col.astype(np.int64)
+        bad = ci != col  # also catches NaN/inf and values beyond int64
         if bad.any():
             r = int(np.flatnonzero(bad)[0])
             self.fail(r, f"{what} must be an integer, got {_fmt(col[r])}")
-        if hi is not None:
-            out = (col < lo) | (col >= hi)
-        else:
-            out = col < lo
+        # one unsigned comparison checks lo <= ci < hi
+        span = np.uint64(hi - lo) if hi is not None else np.uint64(2 ** 63)
+        out = (ci - lo).view(np.uint64) >= span
         if out.any():
             r = int(np.flatnonzero(out)[0])
             rng = f"{lo}..{hi - 1}" if hi is not None else f">= {lo}"
-            self.fail(r, f"{what} {int(col[r])} out of range {rng}")
-        return col.astype(np.int64)
+            self.fail(r, f"{what} {int(ci[r])} out of range {rng}")
+        return ci
 
 
 def _fmt(x: float) -> str:
@@ -90,6 +93,18 @@ def parse_rows(buf: bytes, *, path: str, first_line: int, ncols: tuple[int, ...]
         Naming the first line that is not a number or has the wrong number of columns.
     """
     n_lines = buf.count(b"\n") + (0 if buf.endswith(b"\n") or not buf else 1)
+    if len(ncols) == 1 and n_lines:
+        # fast path: numpy's C tokenizer (several times faster than np.fromstring); any
+        # doubt (a bad token, a ragged or blank line, NaN) falls through to the careful
+        # path below, which names the offending line
+        try:
+            vals = np.loadtxt(io.BytesIO(buf), dtype=np.float64, comments=None, ndmin=2)
+        except ValueError:
+            vals = None
+        if (vals is not None and vals.shape == (n_lines, ncols[0])
+                and not np.isnan(vals).any()):
+            return Rows(vals, np.full(n_lines, ncols[0]),
+                        first_line + np.arange(n_lines), path)
     marked = buf.replace(b"\n", b" nan\n")
     if buf and not buf.endswith(b"\n"):
         marked += b" nan"
