@@ -18,7 +18,9 @@ import pytest
 from mcadas.adas.assist import InterventionError, Interventions, build_adas_mdp
 from mcadas.adas.driver import ADAS_VARIABLES, HUMAN_VARIABLES, build_human_dtmc
 from mcadas.adas.scenario import Scenario, ScenarioError
-from mcadas.adas.tables import AccTable, ControlTable, DmTable, Tables, load_tables
+from mcadas.adas.tables import Tables, load_tables
+
+from adas_util import constant_tables
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 REF = SHARED / "reference" / "cbc_adas"
@@ -146,12 +148,8 @@ def map_reference_states(model, ref_names, ref_vals):
 # hand-made tables (no reference data needed)
 # ------------------------------------------------------------------------------------------
 def tiny_tables(*, gains=1, crash=0.0, dx=150, vf=30, dt=6, acc=0, p1=0.0, p2=0.0):
-    shape = (2, gains, 43, 20, 20)
-    return Tables(ControlTable(np.full(shape, float(crash)), np.full(shape, dx, np.int64),
-                               np.full(shape, vf, np.int64), np.full(shape, dt, np.int64),
-                               gains=((15.0, 3.0, 5.0),) * gains),
-                  AccTable(np.full((80, 20), acc, np.int64)),
-                  DmTable(np.full((3, 80, 20), float(p1)), np.full((3, 80), float(p2))))
+    return constant_tables(gains=gains, crash=crash, dx=dx, vf=vf, dt=dt, acc=acc, p1=p1,
+                           p2=p2)
 
 
 def test_hand_computed_chain_without_lane_changes():

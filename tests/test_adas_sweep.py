@@ -20,7 +20,7 @@ from mcadas.adas.sweep import (COLUMNS, SweepError, classify_property, default_p
                                grid_scenarios, parse_axis, parse_drivers, read_results,
                                read_scenarios, resolve_properties, run_sweep,
                                sample_scenarios, to_array)
-from mcadas.adas.tables import AccTable, ControlTable, DmTable, Tables
+from adas_util import constant_tables
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 REF = SHARED / "reference" / "cbc_adas"
@@ -29,12 +29,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 def tiny_tables(*, gains=3, crash=0.2, dx=150, vf=30, dt=6, acc=0, p1=0.5, p2=0.5):
     """Hand-made constant tables: small models (about 10k MDP states), no reference data."""
-    shape = (2, gains, 43, 20, 20)
-    return Tables(ControlTable(np.full(shape, float(crash)), np.full(shape, dx, np.int64),
-                               np.full(shape, vf, np.int64), np.full(shape, dt, np.int64),
-                               gains=((15.0, 3.0, 5.0),) * gains),
-                  AccTable(np.full((80, 20), acc, np.int64)),
-                  DmTable(np.full((3, 80, 20), float(p1)), np.full((3, 80), float(p2))))
+    return constant_tables(gains=gains, crash=crash, dx=dx, vf=vf, dt=dt, acc=acc, p1=p1,
+                           p2=p2)
 
 
 TINY = tiny_tables()
