@@ -9,7 +9,7 @@ import pytest
 import scipy.sparse as sp
 
 import mcadas
-from mcadas import Dtmc, ModelBuilder, RewardModel, Valuations
+from mcadas import Dtmc, ModelBuilder, RewardModel
 from mcadas.cli import main
 from mcadas.errors import PropertySyntaxError, UnknownNameError, UnsupportedError
 

@@ -13,7 +13,7 @@ from mcadas.engine import (SolverEnv, bounded_until_probabilities, cumulative_re
                            steady_state_probabilities, total_rewards, until_probabilities)
 from mcadas.engine import graph
 from mcadas.errors import NotConvergedError, UnsupportedError
-from mcadas.models import Dtmc, Mdp, ModelBuilder, RewardModel
+from mcadas.models import Dtmc, ModelBuilder, RewardModel
 
 ALL = ["auto", "acyclic", "topological", "interval", "value", "gauss-seidel", "policy"]
 ESTIMATES = ("value", "gauss-seidel")
