@@ -98,3 +98,77 @@ def test_runtime_dependencies_are_the_four():
     extra = third_party - stdlib - {"mcadas", "numpy", "scipy", "lark", "networkx",
                                     "matplotlib", "dask", "distributed", "pandas", "mpl_toolkits"}
     assert not extra, f"unexpected dependencies: {sorted(extra)}"
+
+
+def _import_graph():
+    """Module -> the mcadas modules it imports, counting function-local imports and the
+    package ``__init__`` that importing a submodule runs (except the importer's own
+    packages, which are already being imported)."""
+    mods = dict(_modules())
+    graph = {}
+    for module, path in mods.items():
+        own = {".".join(module.split(".")[:i]) for i in range(1, module.count(".") + 2)}
+        deps = set()
+        for name in _mcadas_imports(path, module):
+            parts = name.split(".")
+            for i in range(1, len(parts) + 1):
+                prefix = ".".join(parts[:i])
+                if prefix in mods and prefix not in own:
+                    deps.add(prefix)
+        graph[module] = deps
+    return graph
+
+
+def _cycles(graph):
+    """Strongly connected components with more than one module (Tarjan, iterative)."""
+    index, low, on, stack, out = {}, {}, set(), [], []
+    counter = 0
+    for root in graph:
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                    break
+                if w in on:
+                    low[v] = min(low[v], index[w])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        w = stack.pop()
+                        on.discard(w)
+                        comp.append(w)
+                        if w == v:
+                            break
+                    if len(comp) > 1:
+                        out.append(sorted(comp))
+    return out
+
+
+def test_cycle_finder_finds_a_cycle():
+    g = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
+    assert _cycles(g) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycles():
+    graph = _import_graph()
+    assert graph["mcadas.engine.topological"], "the import graph lost its edges"
+    cycles = _cycles(graph)
+    assert not cycles, "import cycles (function-local imports count): " + "; ".join(
+        " <-> ".join(c) for c in cycles)

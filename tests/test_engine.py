@@ -486,3 +486,16 @@ def test_rmax_total_infinite_scheduler_visits_the_positive_row():
     assert np.isinf(r.values).all()
     rows = m.group_starts[:-1] + r.scheduler.choices
     assert np.isinf(total_rewards(m.induced_dtmc(r.scheduler), rew[rows]).values[0])
+
+
+def test_doctests_of_the_engine_modules():
+    import doctest
+    import importlib
+
+    names = ["mcadas.engine", "mcadas.engine.result", "mcadas.engine.probabilities",
+             "mcadas.api"]
+    for name in names:
+        mod = importlib.import_module(name)
+        result = doctest.testmod(mod, verbose=False)
+        assert result.attempted > 0, name
+        assert result.failed == 0, name

@@ -3,8 +3,8 @@
 >>> import mcadas
 >>> die = mcadas.load_model(mcadas.example_path("die"))
 >>> r = mcadas.check(die, 'P=? [F "six"]')
->>> round(r.value, 12), r.accuracy
-(0.166666666667, 'exact')
+>>> round(r.value, 12), str(r.accuracy)
+(0.166666666667, 'bounded')
 """
 
 from __future__ import annotations

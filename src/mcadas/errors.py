@@ -68,6 +68,10 @@ class UnknownNameError(PropertyError, LookupError):
         self.known = known or []
 
 
+class OptionError(UserError, ValueError):
+    """A setting or argument outside its allowed values (e.g. ``SolverEnv(method="x")``)."""
+
+
 class UnsupportedError(UserError, NotImplementedError):
     """A property or option combination mcadas refuses before computing."""
 

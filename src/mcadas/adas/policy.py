@@ -44,6 +44,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import spsolve
 
+from ..engine import bottom_sccs
 from ..errors import UserError
 from ..models.scheduler import Scheduler
 
@@ -301,21 +302,8 @@ class Policy:
 
 def _bottom_states(P: sp.csr_matrix) -> np.ndarray:
     """States in bottom SCCs (no transition leaves their component)."""
-    n = P.shape[0]
-    self_loop = np.zeros(n, bool)
-    diag = P.diagonal()
-    self_loop[diag >= 1.0 - 1e-12] = True
-    # fast path: the ADAS models are acyclic apart from absorbing self-loops
-    off = P - sp.diags(diag)
-    off.eliminate_zeros()
-    ncomp, lab = csgraph.connected_components(off, directed=True, connection="strong")
-    if ncomp == n:
-        return self_loop | (np.diff(P.indptr) == 0)
-    coo = P.tocoo()
-    leaving = lab[coo.row] != lab[coo.col]
-    comp_leaves = np.zeros(ncomp, bool)
-    comp_leaves[lab[coo.row[leaving]]] = True
-    return ~comp_leaves[lab]
+    src = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
+    return bottom_sccs(P.shape[0], src, P.indices) >= 0
 
 
 def _plain(v):

@@ -11,15 +11,20 @@ formula-free entry points that take numpy masks.
 1.0
 """
 
-from .env import DEFAULT_ENV, METHODS, NumericResult, SolverEnv
-from .reach import (bounded_until_probabilities, conditional_reachability,
-                    expected_terminal_values, cumulative_rewards, instantaneous_rewards,
-                    long_run_rewards, next_probabilities, reachability_probabilities,
-                    reachability_probabilities_many,
-                    reachability_rewards, row_rewards, steady_state_probabilities,
-                    total_rewards, until_probabilities)
+from .conditional import conditional_reachability, expected_terminal_values
+from .dispatch import METHOD_TABLE, MethodSpec, solve_system
+from .env import DEFAULT_ENV, METHODS, SolverEnv
+from .graph import bottom_sccs
+from .longrun import long_run_rewards, steady_state_probabilities
+from .probabilities import (bounded_until_probabilities, next_probabilities,
+                            reachability_probabilities, reachability_probabilities_many,
+                            until_probabilities)
+from .result import Accuracy, NumericResult, weakest
+from .rewards import (cumulative_rewards, instantaneous_rewards, reachability_rewards,
+                      row_rewards, total_rewards)
 
-__all__ = ["DEFAULT_ENV", "METHODS", "NumericResult", "SolverEnv",
+__all__ = ["DEFAULT_ENV", "METHODS", "METHOD_TABLE", "MethodSpec", "NumericResult",
+           "Accuracy", "weakest", "SolverEnv", "solve_system", "bottom_sccs",
            "bounded_until_probabilities", "conditional_reachability",
            "expected_terminal_values", "cumulative_rewards", "instantaneous_rewards",
            "long_run_rewards", "next_probabilities", "reachability_probabilities", "reachability_probabilities_many",

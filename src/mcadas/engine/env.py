@@ -1,16 +1,19 @@
-"""Solver settings in one frozen object, and the result of a numeric computation."""
+"""Solver settings in one frozen object (the result type lives in :mod:`.result`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from typing import Any
 
-import numpy as np
+from ..errors import OptionError
+from .result import ACCURACIES, Accuracy, NumericResult, weakest
 
-from ..errors import UserError
+__all__ = ["SolverEnv", "DEFAULT_ENV", "METHODS", "resolve_env", "ACCURACIES", "Accuracy",
+           "NumericResult", "weakest"]
 
+#: the solver methods (what each needs and guarantees: :data:`mcadas.engine.dispatch.METHOD_TABLE`)
 METHODS = ("auto", "acyclic", "topological", "linear", "interval", "value", "gauss-seidel",
            "policy", "elimination")
-ACCURACIES = ("exact", "bounded", "estimated")
 
 
 @dataclass(frozen=True)
@@ -43,19 +46,19 @@ class SolverEnv:
     max_iterations: int = 2_000_000
     elimination_limit: int = 3000
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.method not in METHODS:
-            raise UserError(f"unknown method {self.method!r}; choose one of "
-                            f"{', '.join(METHODS)}")
+            raise OptionError(f"unknown method {self.method!r}; choose one of "
+                              f"{', '.join(METHODS)}")
         if not (0 < self.precision < 1):
-            raise UserError(f"precision must lie in (0, 1), got {self.precision}")
+            raise OptionError(f"precision must lie in (0, 1), got {self.precision}")
         if self.precision < 1e-14:
-            raise UserError(f"precision {self.precision:g} is below what float64 arithmetic "
-                            f"can certify (1e-14)")
+            raise OptionError(f"precision {self.precision:g} is below what float64 arithmetic "
+                              f"can certify (1e-14)")
         if self.max_iterations < 1:
-            raise UserError("max_iterations must be positive")
+            raise OptionError("max_iterations must be positive")
 
-    def with_(self, **changes) -> "SolverEnv":
+    def with_(self, **changes: Any) -> "SolverEnv":
         return replace(self, **changes)
 
 
@@ -64,31 +67,3 @@ DEFAULT_ENV = SolverEnv()
 
 def resolve_env(env: SolverEnv | None) -> SolverEnv:
     return DEFAULT_ENV if env is None else env
-
-
-@dataclass(frozen=True, eq=False)
-class NumericResult:
-    """Per-state values with their guarantee.
-
-    ``lower <= values <= upper`` elementwise.  ``accuracy`` is ``exact`` (up to floating
-    point rounding of a direct method), ``bounded`` (the true value lies in
-    ``[lower, upper]``) or ``estimated`` (no guarantee, e.g. plain value iteration).
-    """
-
-    values: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    accuracy: str
-    method: str
-    iterations: int = 0
-    scheduler: object | None = None
-    notes: tuple = field(default_factory=tuple)
-
-    def __post_init__(self):
-        if self.accuracy not in ACCURACIES:
-            raise ValueError(f"bad accuracy tag {self.accuracy!r}")
-
-
-def weakest(*accs: str) -> str:
-    """The weakest of several accuracy tags (exact > bounded > estimated)."""
-    return max(accs, key=ACCURACIES.index)

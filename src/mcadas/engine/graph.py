@@ -14,7 +14,8 @@ from scipy.sparse.csgraph import connected_components
 
 __all__ = ["back_reach", "prob0", "prob1", "prob0a", "prob0e", "prob1a", "prob1e",
            "row_any", "row_all", "group_any", "group_all", "group_first", "nnz_rows",
-           "maximal_end_components", "bscc_labels", "scc_labels"]
+           "gather_rows", "maximal_end_components", "bscc_labels", "scc_labels",
+           "edge_sccs", "condensation_layers", "peel_layers", "bottom_sccs", "matrix_edges"]
 
 
 def nnz_rows(P: sp.csr_matrix) -> np.ndarray:
@@ -177,20 +178,93 @@ def prob1e(model, phi: np.ndarray, psi: np.ndarray, no_a: np.ndarray | None = No
 
 
 # ----------------------------------------------------------------------------- SCCs
-def scc_labels(model, states: np.ndarray | None = None, rows: np.ndarray | None = None):
-    """Strongly connected components of the state graph restricted to ``states`` and
-    ``rows``.  Returns (n_components, labels) with label -1 outside ``states``."""
-    n = model.n_states
+# The graph algorithms below work on plain edge lists ``(src, dst)`` over ``n`` nodes, so the
+# same code serves models (state graphs), systems (undecided states) and raw matrices.
+
+def matrix_edges(M: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
+    """The stored entries of a square CSR matrix as edges ``(row, column)``."""
+    return nnz_rows(M), M.indices
+
+
+def edge_sccs(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarray]:
+    """Strongly connected components of the graph with edges ``src -> dst``:
+    ``(n_components, label per node)``."""
+    G = sp.csr_matrix((np.ones(src.size), (src, dst)), shape=(n, n))
+    ncomp, lab = connected_components(G, directed=True, connection="strong")
+    return int(ncomp), lab
+
+
+def peel_layers(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Kahn's peeling from the sinks: layer 0 holds the nodes without successors, layer
+    ``L`` the nodes whose successors all lie in lower layers.  Nodes on a cycle (including a
+    self-loop: drop those edges first if they do not count) get ``-1``.
+
+    Each round touches only the predecessors of the frontier, so long chains (thousands of
+    layers) cost O(edges) overall."""
+    outdeg = np.bincount(src, minlength=n).astype(np.int64)
+    T = sp.csr_matrix((np.ones(src.size), (dst, src)), shape=(n, n))  # duplicates summed
+    layer = np.full(n, -1, np.int64)
+    frontier = np.flatnonzero(outdeg == 0)
+    L = 0
+    while frontier.size:
+        layer[frontier] = L
+        ind, dat, _ = gather_rows(T, frontier)
+        preds = np.unique(ind)
+        if preds.size:
+            w = np.bincount(np.searchsorted(preds, ind), weights=dat,
+                            minlength=preds.size).astype(np.int64)
+            outdeg[preds] -= w
+        frontier = preds[(outdeg[preds] == 0) & (layer[preds] == -1)]
+        L += 1
+    return layer
+
+
+def condensation_layers(n: int, src: np.ndarray, dst: np.ndarray
+                        ) -> tuple[np.ndarray, int]:
+    """Topological layer of every node's SCC in the condensation (layer 0: SCCs with no
+    edge leaving them), and the number of layers.  The SCCs of one layer are independent."""
+    ncomp, lab = edge_sccs(n, src, dst)
+    cs, ct = lab[src], lab[dst]
+    cross = cs != ct
+    clayer = peel_layers(ncomp, cs[cross], ct[cross])
+    return clayer[lab], int(clayer.max(initial=-1)) + 1
+
+
+def bottom_sccs(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Bottom SCCs (no edge leaves them): label 0..k-1 per node (in order of first
+    occurrence of the SCC labels), -1 for the other nodes."""
+    if n == 0:
+        return np.zeros(0, np.int64)
+    ncomp, lab = edge_sccs(n, src, dst)
+    leaves = lab[src] != lab[dst]
+    is_bottom = np.ones(ncomp, bool)
+    is_bottom[lab[src[leaves]]] = False
+    bottom = is_bottom[lab]
+    comps = np.unique(lab[bottom])
+    remap = np.full(ncomp, -1)
+    remap[comps] = np.arange(comps.size)
+    return np.where(bottom, remap[lab], -1)
+
+
+def _state_edges(model, states: np.ndarray | None = None, rows: np.ndarray | None = None):
     P = model.transitions
     nr = _nnz_row(model)
     src = model.row_state[nr]
+    dst = P.indices
+    if rows is None and states is None:
+        return src, dst
     keep = np.ones(P.nnz, bool)
     if rows is not None:
         keep &= rows[nr]
     if states is not None:
-        keep &= states[src] & states[P.indices]
-    G = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], P.indices[keep])), shape=(n, n))
-    ncomp, lab = connected_components(G, directed=True, connection="strong")
+        keep &= states[src] & states[dst]
+    return src[keep], dst[keep]
+
+
+def scc_labels(model, states: np.ndarray | None = None, rows: np.ndarray | None = None):
+    """Strongly connected components of the state graph restricted to ``states`` and
+    ``rows``.  Returns (n_components, labels) with label -1 outside ``states``."""
+    ncomp, lab = edge_sccs(model.n_states, *_state_edges(model, states, rows))
     if states is not None:
         lab = np.where(states, lab, -1)
     return ncomp, lab
@@ -198,19 +272,7 @@ def scc_labels(model, states: np.ndarray | None = None, rows: np.ndarray | None 
 
 def bscc_labels(model) -> np.ndarray:
     """Bottom SCCs of a DTMC: label per state (0..k-1) or -1 for transient states."""
-    _, lab = scc_labels(model)
-    P = model.transitions
-    nr = _nnz_row(model)
-    src = model.row_state[nr]
-    leaves = lab[src] != lab[P.indices]
-    leaving_comp = np.unique(lab[src[leaves]])
-    is_bottom = np.ones(lab.max() + 1, bool)
-    is_bottom[leaving_comp] = False
-    bottom = is_bottom[lab]
-    comps = np.unique(lab[bottom])
-    remap = np.full(lab.max() + 1, -1)
-    remap[comps] = np.arange(comps.size)
-    return np.where(bottom, remap[lab], -1)
+    return bottom_sccs(model.n_states, *_state_edges(model))
 
 
 def maximal_end_components(model, states: np.ndarray, rows: np.ndarray | None = None):

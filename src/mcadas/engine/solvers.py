@@ -1,6 +1,7 @@
 """Numeric methods on a :class:`~mcadas.engine.system.System`.
 
-Preconditions (ensured by the callers in :mod:`mcadas.engine.reach`): the fixpoint of the
+Preconditions (declared in :data:`mcadas.engine.dispatch.METHOD_TABLE` and ensured by the
+entry points): the fixpoint of the
 Bellman operator on the system is unique, i.e. the undecided part holds no end component
 that could trap a scheduler (collapsed for Pmax and zero-reward Rmin, impossible after
 Prob0E for Pmin, Prob0 for DTMCs and the infinity sets for rewards).
@@ -15,8 +16,16 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import NotConvergedError, NumericalError
-from .graph import gather_rows, maximal_end_components, nnz_rows
-from .system import Bellman, System
+from .acyclic import acyclic_layers, acyclic_solve
+from .graph import (back_reach, condensation_layers, edge_sccs, group_first,
+                    maximal_end_components, nnz_rows)
+from .system import Bellman, System, sub_system, system_edges
+
+__all__ = ["UNIT_ROUNDOFF", "bounded_iterate", "value_iteration", "interval_iteration", "certify",
+           "optimistic_value_iteration", "linear_solve", "elimination_solve",
+           "acyclic_layers", "acyclic_solve", "evaluate_policy", "policy_iteration",
+           "proper_policy", "collapse_end_components", "baier_upper_bound", "gauss_seidel",
+           "blockwise"]
 
 UNIT_ROUNDOFF = np.finfo(float).eps / 2
 
@@ -50,6 +59,26 @@ def value_iteration(system: System, opt, x0: np.ndarray, env):
         f"value iteration did not converge in {env.max_iterations} iterations "
         f"(last difference {np.max(np.abs(y - x)):.3g})", iterations=env.max_iterations,
         residual=float(np.max(np.abs(y - x))))
+
+
+# ----------------------------------------------------------------------------- bounded
+def bounded_iterate(system: System, opt, k: int, x0: np.ndarray, record: bool):
+    """``k`` applications of the Bellman operator on ``system`` from ``x0`` (exact k-step
+    values).  With ``record``, also the step-dependent optimal choices (ties broken towards
+    the previous choice): ``decisions[j]`` is the choice with ``j + 1`` steps left."""
+    bell = Bellman(system, opt)
+    x = x0.astype(float, copy=True)
+    decisions = []
+    prev = None
+    for _ in range(k):
+        q = bell.q(x)
+        v = bell.reduce(q)
+        if record and bell.opt is not None:
+            ch = bell.argopt(q, v, prefer=prev)
+            decisions.append(ch)
+            prev = ch
+        x = v
+    return x, decisions
 
 
 # ----------------------------------------------------------------------------- II
@@ -241,111 +270,6 @@ def elimination_solve(system: System):
     return x
 
 
-# ----------------------------------------------------------------------------- acyclic
-def acyclic_layers(system: System):
-    """Topological layers of the system's graph without self-loops, or ``None`` if it has a
-    cycle of length >= 2.  Layer 0 depends only on known states."""
-    m = system.m
-    A = system.A
-    nr = nnz_rows(A)
-    own = system.row_state[nr]
-    off = A.indices != own
-    outdeg = np.bincount(own[off], minlength=m)
-    T = sp.csr_matrix((np.ones(int(off.sum())), (A.indices[off], own[off])), shape=(m, m))
-    layer = np.full(m, -1, np.int64)
-    frontier = np.flatnonzero(outdeg == 0)
-    L = 0
-    done = 0
-    # Kahn's peeling; each round touches only the predecessors of the frontier, so long
-    # chains (thousands of layers) cost O(edges) overall
-    while frontier.size:
-        layer[frontier] = L
-        done += frontier.size
-        ind, dat, _ = gather_rows(T, frontier)
-        preds = np.unique(ind)
-        if preds.size:
-            w = np.bincount(np.searchsorted(preds, ind), weights=dat,
-                            minlength=preds.size).astype(np.int64)
-            outdeg[preds] -= w
-        frontier = preds[(outdeg[preds] == 0) & (layer[preds] == -1)]
-        L += 1
-    if done < m:
-        return None
-    return layer
-
-
-def acyclic_solve(system: System, opt, layer: np.ndarray):
-    """One backward pass over the layers; self-loops are divided out subtraction-free.
-
-    Exact up to floating-point rounding.  Returns ``(x, choice)`` with the local optimal
-    choice per state (rows that only loop on their state are never chosen).
-    """
-    m = system.m
-    A = system.A
-    rs = system.row_state
-    nr = nnz_rows(A)
-    off = A.indices != rs[nr]
-    if system.deterministic and (system.offdiag > 0).all():
-        return _acyclic_triangular(system, layer, nr, off), np.zeros(m, np.int64)
-    row_layer = layer[rs]
-    order = np.argsort(row_layer, kind="stable")
-    keep_entries = off
-    Aoff = sp.csr_matrix((A.data[keep_entries], A.indices[keep_entries],
-                          np.concatenate([[0], np.cumsum(np.bincount(
-                              nr[keep_entries], minlength=A.shape[0]))])), shape=A.shape)
-    Ap = Aoff[order]
-    bp = system.b[order]
-    den = system.offdiag[order]
-    rsp = rs[order]
-    layer_rows = np.searchsorted(row_layer[order], np.arange(int(layer.max(initial=-1)) + 2))
-    x = np.zeros(m)
-    choice = np.zeros(m, np.int64)
-    bad = -np.inf if opt == "max" else np.inf
-    for L in range(len(layer_rows) - 1):
-        a, b = int(layer_rows[L]), int(layer_rows[L + 1])
-        if a == b:
-            continue
-        with np.errstate(divide="ignore", invalid="ignore"):
-            val = (Ap[a:b] @ x + bp[a:b]) / den[a:b]
-        dead = den[a:b] <= 0
-        owners = rsp[a:b]
-        starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
-        states = owners[starts]
-        if opt is None or system.deterministic:
-            v = np.where(dead, 0.0, val)[starts] if dead.any() else val[starts]
-            x[states] = v
-            continue
-        val = np.where(dead, bad, val)
-        red = (np.maximum if opt == "max" else np.minimum).reduceat(val, starts)
-        red = np.where(np.isinf(red) & (red == bad), 0.0, red)
-        x[states] = red
-        # first optimal row of each state
-        hit = (val == np.repeat(red, np.diff(np.append(starts, b - a))))
-        idx = np.where(hit, np.arange(b - a), b - a)
-        first = np.minimum.reduceat(idx, starts)
-        glob_rows = order[a + np.minimum(first, b - a - 1)]
-        choice[states] = glob_rows - system.gs[states]
-    return x, choice
-
-
-def _acyclic_triangular(system: System, layer, nr, off):
-    """The acyclic pass for one row per state as one compiled triangular solve: in
-    topological order ``(D - A_off) x = b`` is lower triangular, and forward substitution
-    performs exactly the subtraction-free divisions of the layer sweep, without a Python
-    step per layer (chains with thousands of layers)."""
-    m = system.m
-    order = np.argsort(layer, kind="stable")
-    pos = np.empty(m, np.int64)
-    pos[order] = np.arange(m)
-    A = system.A
-    rows = np.concatenate([pos[nr[off]], np.arange(m)])
-    cols = np.concatenate([pos[A.indices[off]], np.arange(m)])
-    vals = np.concatenate([-A.data[off], system.offdiag[order]])
-    M = sp.csr_matrix((vals, (rows, cols)), shape=(m, m))
-    y = spla.spsolve_triangular(M, system.b[order], lower=True)
-    return y[pos]
-
-
 # ----------------------------------------------------------------------------- policy it.
 def evaluate_policy(system: System, choice: np.ndarray):
     rows = system.gs[:-1] + choice
@@ -381,8 +305,6 @@ def proper_policy(system: System) -> np.ndarray:
     """A policy that leaves the system almost surely: at every state a row that moves one
     BFS layer closer to a row with mass leaving the system (the ProbGreater0E/Prob1E
     scheduler of design/algorithms.md section 10).  States that cannot leave get row 0."""
-    from .graph import back_reach, group_first
-
     g = _Graph(system)
     exits = system.leave > 0
     src = np.zeros(system.m, bool)
@@ -489,17 +411,13 @@ def baier_upper_bound(system: System) -> float:
     Layer by layer, ``d[s]`` lower-bounds the probability of leaving the SCC of ``s`` (or the
     system) before returning to ``s``; ``1/d[s]`` then bounds the expected visits of ``s``.
     Raises NumericalError when a state can never leave (an end component remains)."""
-    from scipy.sparse.csgraph import connected_components
-
     m = system.m
     if m == 0:
         return 0.0
     A = system.A
     nr = nnz_rows(A)
-    rs = system.row_state
-    src = rs[nr]
-    G = sp.csr_matrix((np.ones(A.nnz), (src, A.indices)), shape=(m, m))
-    _, scc = connected_components(G, directed=True, connection="strong")
+    src = system.row_state[nr]
+    _, scc = edge_sccs(m, src, A.indices)
     same = scc[A.indices] == scc[src]
     d = np.zeros(m)
     done = np.zeros(m, bool)
@@ -547,5 +465,21 @@ def gauss_seidel(system: System, opt, x0: np.ndarray, env):
         raise NotConvergedError(
             f"Gauss-Seidel did not converge in {env.max_iterations} iterations",
             iterations=env.max_iterations, residual=float(np.max(np.abs(y - x))))
-    from .topological import blockwise
     return blockwise(system, opt, x0, env)
+
+
+def blockwise(system: System, opt, x0, env):
+    """Block Gauss-Seidel for MDPs: plain value iteration inside each topological layer of
+    SCCs, bottom-up, so every layer starts from converged downstream values."""
+    layer, nl = condensation_layers(system.m, *system_edges(system))
+    x = x0.astype(float, copy=True)
+    order = np.argsort(layer, kind="stable")
+    bounds = np.searchsorted(layer[order], np.arange(nl + 1))
+    total = 0
+    for L in range(nl):
+        idx = order[bounds[L]:bounds[L + 1]]
+        sub = sub_system(system, idx, x)
+        xs, it = value_iteration(sub, opt, x[idx], env)
+        x[idx] = xs
+        total += it
+    return x, total

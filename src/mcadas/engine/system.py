@@ -147,3 +147,44 @@ class Bellman:
         if self.opt == "max":
             return q >= vr - tol
         return q <= vr + tol
+
+
+def system_edges(system: System) -> tuple[np.ndarray, np.ndarray]:
+    """The state graph of a system as edges ``(src, dst)`` over its ``m`` states."""
+    A = system.A
+    return system.row_state[nnz_rows(A)], A.indices
+
+
+def sub_system(system: System, idx: np.ndarray, known: np.ndarray) -> System:
+    """The system restricted to the states ``idx`` (all their rows), with the values
+    ``known`` of the other states folded into ``b``."""
+    m = system.m
+    states = np.zeros(m, bool)
+    states[idx] = True
+    gs = system.gs
+    counts = np.diff(gs)[idx]
+    rows = np.repeat(gs[idx], counts) + (np.arange(counts.sum()) -
+                                         np.repeat(np.cumsum(counts) - counts, counts))
+    A = system.A[rows]
+    nr = nnz_rows(A)
+    inside = states[A.indices]
+    new_id = np.full(m, -1, np.int64)
+    new_id[idx] = np.arange(idx.size)
+    As = sp.csr_matrix((A.data[inside], new_id[A.indices[inside]], np.concatenate(
+        [[0], np.cumsum(np.bincount(nr[inside], minlength=rows.size))])),
+        shape=(rows.size, idx.size))
+    out = ~inside
+    b_extra = np.bincount(nr[out], weights=A.data[out] * known[A.indices[out]],
+                          minlength=rows.size)
+    out_mass = np.bincount(nr[out], weights=A.data[out], minlength=rows.size)
+    closed = system.closed[rows] & (np.bincount(nr[out], minlength=rows.size) == 0)
+    sgs = np.concatenate([[0], np.cumsum(counts)])
+    return System(As, system.b[rows] + b_extra, sgs, system.states[idx], rows, closed,
+                  system.offdiag[rows], system.leave[rows] + out_mass)
+
+
+def full_bellman(model, opt: str | None, rewards: np.ndarray | None = None) -> Bellman:
+    """The Bellman operator on the whole model (scheduler extraction and one-step
+    operators use the same operator as the solvers)."""
+    n = model.n_states
+    return Bellman(make_system(model, np.ones(n, bool), np.zeros(n), rewards), opt)

@@ -6,13 +6,46 @@ Pmin=? [F "crash"]
 """
 
 from . import ast
-from .ast import (BinOp, BoolLiteral, Bound, Conditional, ConstDecl, Cumulative, Eventually,
-                  Expr, Filter, Func, Globally, Ident, Instantaneous, IntLiteral, Ite, Label,
-                  LongRun, Multi, NamedProperty, Neg, Next, Node, Not, PathFormula, ProbOp,
-                  PropertyFile, RealLiteral, Release, RewardOp, StepBound, SteadyOp, Until,
-                  WeakUntil, children, iter_nodes, substitute)
+from .ast import (
+                  BinOp,
+                  BoolLiteral,
+                  Bound,
+                  Conditional,
+                  ConstDecl,
+                  Cumulative,
+                  Eventually,
+                  Expr,
+                  Filter,
+                  Func,
+                  Globally,
+                  Ident,
+                  Instantaneous,
+                  IntLiteral,
+                  Ite,
+                  Label,
+                  LongRun,
+                  Multi,
+                  NamedProperty,
+                  Neg,
+                  Next,
+                  Node,
+                  Not,
+                  PathFormula,
+                  ProbOp,
+                  RealLiteral,
+                  Release,
+                  RewardOp,
+                  SteadyOp,
+                  StepBound,
+                  Until,
+                  WeakUntil,
+                  children,
+                  iter_nodes,
+                  substitute,
+)
 from .expr import evaluate, evaluate_constant
 from .parser import parse_constants, parse_expression, parse_properties, parse_property
+from .propfile import PropertyFile
 
 __all__ = [
     "parse_property", "parse_properties", "parse_constants", "parse_expression",

@@ -37,7 +37,7 @@ __all__ = [
     "ProbOp", "RewardOp", "SteadyOp", "Filter", "Multi",
     "Next", "Eventually", "Globally", "Until", "WeakUntil", "Release", "Conditional",
     "Cumulative", "Instantaneous", "LongRun",
-    "NamedProperty", "ConstDecl", "PropertyFile",
+    "NamedProperty", "ConstDecl",
     "BOOL_OPS", "COMPARISON_OPS", "ARITH_OPS", "FUNCTIONS", "FILTER_OPS",
     "children", "iter_nodes", "substitute", "is_path_formula", "literal", "NODE_TYPES",
 ]
@@ -518,73 +518,6 @@ class ConstDecl:
 
     type: str
     value: Expr | None = None
-
-
-@dataclass(frozen=True)
-class PropertyFile:
-    """A parsed property file: properties in order, constant/label/formula definitions.
-
-    Formulas are already expanded in the properties (and in label definitions).
-    """
-
-    properties: list[NamedProperty]
-    constants: dict[str, ConstDecl] = dataclasses.field(default_factory=dict)
-    labels: dict[str, Expr] = dataclasses.field(default_factory=dict)
-    formulas: dict[str, Expr] = dataclasses.field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.properties)
-
-    def __iter__(self):
-        return iter(self.properties)
-
-    def __getitem__(self, i):
-        if isinstance(i, str):
-            for p in self.properties:
-                if p.name == i:
-                    return p
-            raise KeyError(f"no property named {i!r}")
-        return self.properties[i]
-
-    def constant_values(self, constants: Mapping[str, object] | None = None
-                        ) -> dict[str, int | float | bool]:
-        """Values of the file's constants, ``constants`` supplying or overriding them.
-
-        Constants whose value is still unknown are left out (evaluation then reports them).
-        Declared types are enforced (``const int T = 2.5`` is an error).
-        """
-        from .expr import _constant_values
-        return _constant_values(self.constants, dict(constants or {}))
-
-    def substitute(self, constants: Mapping[str, object] | None = None, *,
-                   labels: bool = True) -> "PropertyFile":
-        """A copy whose properties have constants replaced by their values and (with
-        ``labels``) the file's ``label "x" = ...`` definitions inlined.
-
-        Undefined constants stay identifiers, so checking them later reports
-        ``constant T is not defined; pass --const T=...``.
-        """
-        values = self.constant_values(constants)
-        mapping: dict[str, Expr] = {k: literal(v) for k, v in values.items()}
-        lab = {k: substitute(v, mapping) for k, v in self.labels.items()} if labels else {}
-
-        def fix(node: Expr) -> Expr:
-            node = substitute(node, mapping)
-            return substitute(node, lab, labels=True) if lab else node
-
-        props = [dataclasses.replace(p, node=fix(p.node)) for p in self.properties]
-        return PropertyFile(props, dict(self.constants), dict(self.labels),
-                            dict(self.formulas))
-
-    def __str__(self) -> str:
-        out = []
-        for name, c in self.constants.items():
-            out.append(f"const {c.type} {name}" + ("" if c.value is None else f" = {c.value}")
-                       + ";")
-        for name, e in self.labels.items():
-            out.append(f'label "{name}" = {e};')
-        out.extend(f"{p};" for p in self.properties)
-        return "\n".join(out) + ("\n" if out else "")
 
 
 # ----------------------------------------------------------------------------- utilities

@@ -311,35 +311,3 @@ def evaluate_constant(node: A.Node, constants: Mapping[str, object] | None = Non
     if out.ndim != 0:  # pragma: no cover - only constants reach here
         raise PropertyError(f"'{_describe(node)}' is not a constant expression")
     return out.item()
-
-
-def _constant_values(decls: Mapping[str, A.ConstDecl], given: dict) -> dict:
-    """Values of declared constants in order, ``given`` overriding; undefined ones left out."""
-    values = dict(given)
-    for name, decl in decls.items():
-        if name in given:
-            v = given[name]
-        elif decl.value is None:
-            continue
-        else:
-            try:
-                v = evaluate_constant(decl.value, values)
-            except UnknownNameError as e:
-                raise UnknownNameError(f"constant {name} = {decl.value}: {e}", name=e.name,
-                                       known=e.known) from None
-        values[name] = _coerce(name, decl.type, v)
-    return values
-
-
-def _coerce(name: str, typ: str, v):
-    if typ == "bool":
-        if not isinstance(v, (bool, np.bool_)):
-            raise PropertyError(f"constant {name} is declared bool but given {v!r}")
-        return bool(v)
-    if isinstance(v, (bool, np.bool_)):
-        raise PropertyError(f"constant {name} is declared {typ} but given {v!r}")
-    if typ == "int":
-        if float(v) != int(v):
-            raise PropertyError(f"constant {name} is declared int but given {v!r}")
-        return int(v)
-    return float(v)

@@ -20,6 +20,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput
 
 from ..errors import PropertyError, PropertySyntaxError, UnsupportedError
 from . import ast as A
+from .propfile import PropertyFile
 
 __all__ = ["parse_property", "parse_properties", "parse_constants", "parse_expression"]
 
@@ -545,7 +546,7 @@ def parse_expression(text: str, *, source: str = "expression") -> A.Expr:
 
 
 def parse_properties(text: str, *, constants: dict | None = None,
-                     source: str = "properties") -> A.PropertyFile:
+                     source: str = "properties") -> PropertyFile:
     """Parse a property file as PRISM and Storm write them.
 
     Properties are separated by ``;`` or simply by starting a new one (PRISM's semicolon-less
@@ -566,7 +567,7 @@ def parse_properties(text: str, *, constants: dict | None = None,
 
     Returns
     -------
-    mcadas.pctl.ast.PropertyFile
+    mcadas.pctl.propfile.PropertyFile
 
     Examples
     --------
@@ -609,7 +610,7 @@ def parse_properties(text: str, *, constants: dict | None = None,
             if name in formulas:
                 dup("formula", name, tok)
             formulas[name] = node
-    pf = A.PropertyFile(props, consts, labels, formulas)
+    pf = PropertyFile(props, consts, labels, formulas)
     if constants:
         pf = pf.substitute(constants, labels=False)
     return pf

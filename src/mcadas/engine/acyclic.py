@@ -1,0 +1,155 @@
+"""The acyclic backward pass: models whose undecided part has no cycle except self-loops.
+
+:func:`acyclic_layers` peels the graph (Kahn, :func:`mcadas.engine.graph.peel_layers`);
+:func:`layer_plan` sorts the rows by the layer of their state and divides the self-loops out
+subtraction-free; :func:`layered_pass` sweeps the layers bottom-up once.  The same pass
+serves :func:`acyclic_solve` (one right-hand side, with optimal choices) and
+:func:`mcadas.engine.reachability_probabilities_many` (an ``m x k`` block of targets).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .graph import nnz_rows, peel_layers
+from .system import System
+
+__all__ = ["acyclic_layers", "acyclic_solve", "LayerPlan", "layer_plan", "layered_pass"]
+
+
+def acyclic_layers(system: System) -> np.ndarray | None:
+    """Topological layers of the system's graph without self-loops, or ``None`` if it has a
+    cycle of length >= 2.  Layer 0 depends only on known states."""
+    A = system.A
+    own = system.row_state[nnz_rows(A)]
+    off = A.indices != own
+    layer = peel_layers(system.m, own[off], A.indices[off])
+    if (layer < 0).any():
+        return None
+    return layer
+
+
+@dataclass(frozen=True, eq=False)
+class LayerPlan:
+    """The rows of a system sorted by the layer of their state (stable), without their
+    self-loop entries, which are divided out through ``den`` (the subtraction-free
+    probability of leaving the row's state)."""
+
+    m: int
+    order: np.ndarray                 # sorted position -> row of the system
+    A: sp.csr_matrix                  # off-diagonal part, rows in sorted order
+    b: np.ndarray
+    den: np.ndarray
+    owner: np.ndarray                 # state of each sorted row
+    bounds: tuple[tuple[int, int], ...]   # [a, b) of each non-empty layer
+    gs: np.ndarray
+
+    @property
+    def n_layers(self) -> int:
+        return len(self.bounds)
+
+
+def layer_plan(system: System, layers: np.ndarray) -> LayerPlan:
+    A = system.A
+    rs = system.row_state
+    nr = nnz_rows(A)
+    off = A.indices != rs[nr]
+    Aoff = sp.csr_matrix((A.data[off], A.indices[off], np.concatenate(
+        [[0], np.cumsum(np.bincount(nr[off], minlength=A.shape[0]))])), shape=A.shape)
+    row_layer = layers[rs]
+    order = np.argsort(row_layer, kind="stable")
+    edges = np.searchsorted(row_layer[order], np.arange(int(layers.max(initial=-1)) + 2))
+    bounds = tuple((int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a)
+    return LayerPlan(system.m, order, Aoff[order], system.b[order], system.offdiag[order],
+                     rs[order], bounds, system.gs)
+
+
+def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
+                 use_b: bool = True, targets: np.ndarray | None = None,
+                 dead_rows: str = "exclude", choices: bool = False):
+    """One backward sweep over the layers of ``plan``.
+
+    Solves ``x = opt(A x + b)`` (``k=None``: one vector) or, with ``k`` columns, the same
+    operator on an ``m x k`` block; ``targets`` (``m x k`` boolean) fixes those entries to 1
+    as they are reached (a reachability target per column).  Rows that only loop on their
+    state (``den = 0``) are excluded from min/max (``dead_rows="exclude"``; a state with
+    only such rows gets 0) or count as 0 (``"zero"``: staying forever never reaches a
+    target).  With ``choices`` also returns the local first optimal row per state.
+    """
+    m = plan.m
+    x = np.zeros(m) if k is None else np.zeros((m, k))
+    choice = np.zeros(m, np.int64) if choices else None
+    reduce = None if opt is None else (np.maximum if opt == "max" else np.minimum)
+    bad = -np.inf if opt == "max" else np.inf
+    dead_all = plan.den <= 0
+    for a, b in plan.bounds:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if k is None:
+                val = (plan.A[a:b] @ x + plan.b[a:b]) / plan.den[a:b] if use_b else \
+                    (plan.A[a:b] @ x) / plan.den[a:b]
+            else:
+                val = (plan.A[a:b] @ x + plan.b[a:b, None]) / plan.den[a:b, None] if use_b \
+                    else (plan.A[a:b] @ x) / plan.den[a:b, None]
+        dead = dead_all[a:b]
+        owners = plan.owner[a:b]
+        starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
+        states = owners[starts]
+        if reduce is None:
+            if dead.any():
+                val = np.where(dead if k is None else dead[:, None], 0.0, val)
+            red = val[starts]
+        elif dead_rows == "zero":
+            if dead.any():
+                val[dead] = 0.0
+            red = reduce.reduceat(val, starts, axis=0)
+        else:
+            val = np.where(dead if k is None else dead[:, None], bad, val)
+            red = reduce.reduceat(val, starts, axis=0)
+            red = np.where(np.isinf(red) & (red == bad), 0.0, red)
+        x[states] = red if targets is None else np.where(targets[states], 1.0, red)
+        if choices and reduce is not None:
+            hit = (val == np.repeat(red, np.diff(np.append(starts, b - a))))
+            idx = np.where(hit, np.arange(b - a), b - a)
+            first = np.minimum.reduceat(idx, starts)
+            glob_rows = plan.order[a + np.minimum(first, b - a - 1)]
+            choice[states] = glob_rows - plan.gs[states]
+    return (x, choice) if choices else x
+
+
+def acyclic_solve(system: System, opt, layer: np.ndarray):
+    """One backward pass over the layers; self-loops are divided out subtraction-free.
+
+    Exact up to floating-point rounding.  Returns ``(x, choice)`` with the local optimal
+    choice per state (rows that only loop on their state are never chosen).
+    """
+    m = system.m
+    if system.deterministic and (system.offdiag > 0).all():
+        return _acyclic_triangular(system, layer), np.zeros(m, np.int64)
+    plan = layer_plan(system, layer)
+    if opt is None or system.deterministic:
+        return layered_pass(plan, None), np.zeros(m, np.int64)
+    return layered_pass(plan, opt, choices=True)
+
+
+def _acyclic_triangular(system: System, layer):
+    """The acyclic pass for one row per state as one compiled triangular solve: in
+    topological order ``(D - A_off) x = b`` is lower triangular, and forward substitution
+    performs exactly the subtraction-free divisions of the layer sweep, without a Python
+    step per layer (chains with thousands of layers)."""
+    m = system.m
+    A = system.A
+    nr = nnz_rows(A)
+    off = A.indices != system.row_state[nr]
+    order = np.argsort(layer, kind="stable")
+    pos = np.empty(m, np.int64)
+    pos[order] = np.arange(m)
+    rows = np.concatenate([pos[nr[off]], np.arange(m)])
+    cols = np.concatenate([pos[A.indices[off]], np.arange(m)])
+    vals = np.concatenate([-A.data[off], system.offdiag[order]])
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(m, m))
+    y = spla.spsolve_triangular(M, system.b[order], lower=True)
+    return y[pos]

@@ -1,0 +1,177 @@
+"""Probabilities: P(phi U psi), P(F psi), P(X psi), step-bounded until, and batches of
+reachability targets on acyclic models.
+
+Each entry point fixes the qualitative states first (graph precomputation), builds the
+system on the undecided states, solves it with :func:`mcadas.engine.dispatch.solve_system`
+and returns a :class:`~mcadas.engine.result.NumericResult`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ModelError
+from ..models.scheduler import Scheduler
+from . import graph
+from ._common import assemble, check_mask, check_opt, clip01
+from .acyclic import acyclic_layers, layer_plan, layered_pass
+from .dispatch import solve_system
+from .env import SolverEnv, resolve_env
+from .result import Accuracy, NumericResult
+from .schedulers import compose_lower, step_scheduler, until_scheduler
+from .solvers import bounded_iterate
+from .system import Bellman, full_bellman, make_system
+
+__all__ = ["until_probabilities", "reachability_probabilities", "next_probabilities",
+           "bounded_until_probabilities", "reachability_probabilities_many"]
+
+
+def until_probabilities(model, phi, psi, *, opt: str | None = None,
+                        env: SolverEnv | None = None, scheduler: bool = False,
+                        ) -> NumericResult:
+    """P(phi U psi) per state; on an MDP the min or max over schedulers.
+
+    >>> import numpy as np, scipy.sparse as sp
+    >>> from mcadas.models import Dtmc
+    >>> m = Dtmc(sp.csr_matrix(np.array([[0.5, 0.25, 0.25], [0, 1, 0], [0, 0, 1.]])),
+    ...          initial_states=[0])
+    >>> r = until_probabilities(m, np.ones(3, bool), np.array([False, True, False]))
+    >>> float(r.values[0]), str(r.accuracy)
+    (0.5, 'exact')
+    """
+    env = resolve_env(env)
+    opt = check_opt(model, opt)
+    phi = check_mask(model, phi, "phi")
+    psi = check_mask(model, psi, "psi")
+    if opt is None:
+        no = graph.prob0(model, phi, psi)
+        yes = graph.prob1(model, phi, psi, no)
+    elif opt == "min":
+        no = graph.prob0e(model, phi, psi)
+        yes = graph.prob1a(model, phi, psi, no)
+    else:
+        no = graph.prob0a(model, phi, psi)
+        yes = None
+        if env.method in ("auto", "acyclic", "topological"):
+            # Prob1E is a nested fixpoint (several BFS rounds); when the undecided part is
+            # acyclic the backward pass is exact without it, so skip it
+            maybe = ~(psi | no)
+            system = make_system(model, maybe, psi.astype(float))
+            layers = acyclic_layers(system)
+            if layers is not None:
+                yes = psi
+                out = solve_system(system, opt, env, kind="prob", layers=layers)
+        if yes is None:
+            yes = graph.prob1e(model, phi, psi, no)
+    if opt != "max" or yes is not psi:
+        maybe = ~(yes | no)
+        system = make_system(model, maybe, yes.astype(float))
+        out = solve_system(system, opt, env, kind="prob", collapse=(opt == "max"))
+    values, lower, upper = clip01(*assemble(model, maybe, yes, out))
+    sched = None
+    if scheduler and model.is_mdp:
+        sched = Scheduler(until_scheduler(model, phi, psi, yes, no, maybe, values, out,
+                                           system, opt, env))
+    return NumericResult(values, lower, upper, out.accuracy, out.method, out.iterations,
+                         sched, out.notes)
+
+
+def reachability_probabilities(model, target, **kw) -> NumericResult:
+    """P(F target): :func:`until_probabilities` with phi = true."""
+    return until_probabilities(model, np.ones(model.n_states, bool), target, **kw)
+
+
+def next_probabilities(model, psi, *, opt=None, scheduler=False) -> NumericResult:
+    """P(X psi): one step, exact."""
+    opt = check_opt(model, opt)
+    psi = check_mask(model, psi, "psi")
+    bell = full_bellman(model, opt)
+    q = bell.q(psi.astype(float))
+    v = bell.reduce(q)
+    ch = bell.argopt(q, v)
+    v = np.clip(v, 0, 1)
+    return NumericResult(v, v, v, "exact", "one step", 1,
+                         Scheduler(ch) if scheduler and model.is_mdp else None)
+
+
+def bounded_until_probabilities(model, phi, psi, k: int, *, opt=None, scheduler=False,
+                                lower_steps: int = 0, env: SolverEnv | None = None,
+                                ) -> NumericResult:
+    """P(phi U[lower_steps, lower_steps + k] psi): ``psi`` within ``k`` steps after
+    ``lower_steps`` steps of ``phi``.  ``k = None`` means unbounded after the lower bound
+    (``U>=lower_steps``).  Exact (k matrix-vector products)."""
+    opt = check_opt(model, opt)
+    phi = check_mask(model, phi, "phi")
+    psi = check_mask(model, psi, "psi")
+    if k is not None and k < 0:
+        raise ModelError("step bound must be non-negative")
+    n = model.n_states
+    sched = None
+    acc, meth, iters = "exact", "bounded", k or 0
+    if k is None:
+        res = until_probabilities(model, phi, psi, opt=opt, env=env, scheduler=scheduler)
+        y = res.values
+        lo, up = res.lower, res.upper
+        acc, meth, iters = res.accuracy, res.method, res.iterations
+        sched = res.scheduler
+    else:
+        maybe = phi & ~psi & ~graph.prob0(model, phi, psi)
+        system = make_system(model, maybe, psi.astype(float))
+        x, decisions = bounded_iterate(system, opt, k, np.zeros(system.m),
+                                        scheduler and model.is_mdp)
+        y = psi.astype(float)
+        y[maybe] = x
+        lo = up = None
+        if scheduler and model.is_mdp:
+            sched = step_scheduler(model, system, decisions, k)
+    if lower_steps:
+        # lower_steps more steps through phi states (values 0 outside phi)
+        outside = ~phi
+        full = make_system(model, np.ones(n, bool), np.zeros(n))
+        fbell = Bellman(full, opt)
+        pre = []
+        for _ in range(lower_steps):
+            q = fbell.q(y)
+            v = fbell.reduce(q)
+            if scheduler and model.is_mdp:
+                pre.append(fbell.argopt(q, v))
+            y = np.where(outside, 0.0, v)
+            # the operator is monotone: the same steps carry the bounds of the unbounded
+            # part (U>=k after an approximate solve)
+            if lo is not None:
+                lo = np.where(outside, 0.0, fbell(lo))
+            if up is not None:
+                up = np.where(outside, 0.0, fbell(up))
+        if scheduler and model.is_mdp:
+            sched = compose_lower(model, pre, sched, lower_steps)
+        acc = "exact" if acc == "exact" else acc
+    y = np.clip(y, 0, 1)
+    return NumericResult(y, y if lo is None else np.clip(lo, 0, 1),
+                         y if up is None else np.clip(up, 0, 1), acc, meth, iters, sched)
+
+
+def reachability_probabilities_many(model, targets, *, opt=None) -> NumericResult | None:
+    """P(F target_j) for several targets at once (``targets``: n x k boolean), exact, when
+    the model's only cycles are self-loops (as in the ADAS models); ``None`` otherwise.
+
+    One backward pass over the topological layers handles all k columns together (a sparse
+    matrix times an n x k block per layer), so k deadlines cost little more than one.  No
+    graph precomputation is needed on such models: a row that only loops on its state is
+    worth 0 (staying forever never reaches the target), which is right for min and max.
+    """
+    opt = check_opt(model, opt)
+    targets = np.asarray(targets, bool)
+    if targets.ndim != 2 or targets.shape[0] != model.n_states:
+        raise ModelError("targets must be an n_states x k boolean array")
+    n, k = targets.shape
+    plan = model.__dict__.get("_acyclic_plan")
+    if plan is None:
+        system = make_system(model, np.ones(n, bool), np.zeros(n))
+        layers = acyclic_layers(system)
+        plan = False if layers is None else layer_plan(system, layers)
+        object.__setattr__(model, "_acyclic_plan", plan)
+    if plan is False:
+        return None
+    X = layered_pass(plan, opt, k=k, use_b=False, targets=targets, dead_rows="zero")
+    X = np.where(targets, 1.0, np.clip(X, 0.0, 1.0))
+    return NumericResult(X, X, X, Accuracy.EXACT, "acyclic (batched)", plan.n_layers)
