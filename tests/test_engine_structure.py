@@ -1,0 +1,183 @@
+"""The engine's building blocks after the split: the declared method table, the one graph
+toolbox (Kahn peeling, SCC condensation, bottom SCCs), the one layered acyclic pass, the
+one numeric result type and the solver settings' errors."""
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from mcadas.engine import (METHOD_TABLE, METHODS, Accuracy, NumericResult, SolverEnv,
+                           bottom_sccs, reachability_probabilities,
+                           reachability_probabilities_many, until_probabilities, weakest)
+from mcadas.engine import graph
+from mcadas.engine.acyclic import acyclic_layers, acyclic_solve, layer_plan, layered_pass
+from mcadas.engine.dispatch import solve_system
+from mcadas.engine.system import make_system
+from mcadas.errors import OptionError, UnsupportedError, UserError
+from mcadas.models import ModelBuilder
+
+
+def _mdp(spec, init="s0"):
+    b = ModelBuilder("mdp")
+    for s, choices in spec.items():
+        for a, dist in choices:
+            b.add_choice(s, dist, action=a)
+    return b, b.build(initial=init)
+
+
+def _dtmc(spec, init="s0"):
+    b = ModelBuilder("dtmc")
+    for s, dist in spec.items():
+        for t, p in dist.items():
+            b.add_transition(s, t, p)
+    return b, b.build(initial=init)
+
+
+# ------------------------------------------------------------------------------ graph
+def test_peel_layers_by_hand():
+    # 0 -> 1 -> 3, 0 -> 2 -> 3, 4 -> 4 (self-loop), 5 <-> 6 (cycle)
+    src = np.array([0, 0, 1, 2, 4, 5, 6])
+    dst = np.array([1, 2, 3, 3, 4, 6, 5])
+    layer = graph.peel_layers(7, src, dst)
+    assert layer.tolist() == [2, 1, 1, 0, -1, -1, -1]
+
+
+def test_peel_layers_counts_parallel_edges():
+    # two parallel edges 0 -> 1: 0 is peeled only after 1, once both are accounted for
+    layer = graph.peel_layers(2, np.array([0, 0]), np.array([1, 1]))
+    assert layer.tolist() == [1, 0]
+
+
+def test_condensation_layers_by_hand():
+    # SCC {0, 1} -> SCC {2} -> SCC {3, 4}; node 5 isolated
+    src = np.array([0, 1, 1, 2, 3, 4])
+    dst = np.array([1, 0, 2, 3, 4, 3])
+    layer, n = graph.condensation_layers(6, src, dst)
+    assert n == 3
+    assert layer.tolist() == [2, 2, 1, 0, 0, 0]
+
+
+def test_bottom_sccs_by_hand():
+    # 0 -> {1, 2}; {1} absorbing; {2, 3} closed cycle; 4 has no successor
+    src = np.array([0, 0, 1, 2, 3])
+    dst = np.array([1, 2, 1, 3, 2])
+    lab = bottom_sccs(5, src, dst)
+    assert lab[0] == -1
+    assert lab[1] >= 0 and lab[4] >= 0 and lab[2] >= 0
+    assert lab[2] == lab[3] and len({lab[1], lab[2], lab[4]}) == 3
+    assert sorted(set(lab[lab >= 0].tolist())) == [0, 1, 2]
+
+
+def test_bscc_labels_of_a_model_agree_with_bottom_sccs():
+    b, m = _dtmc({"s0": {"a": 0.5, "c": 0.5}, "a": {"a": 1}, "c": {"d": 1}, "d": {"c": 1}})
+    lab = graph.bscc_labels(m)
+    assert lab[b.state("s0")] == -1
+    assert lab[b.state("c")] == lab[b.state("d")] != lab[b.state("a")]
+
+
+# ------------------------------------------------------------------------------ method table
+def test_method_table_declares_every_method():
+    assert set(METHOD_TABLE) == set(METHODS)
+    for name, spec in METHOD_TABLE.items():
+        assert spec.name == name
+        assert isinstance(spec.guarantees, Accuracy)
+        assert spec.dtmc or spec.mdp
+    assert not METHOD_TABLE["linear"].mdp and not METHOD_TABLE["elimination"].mdp
+    assert METHOD_TABLE["value"].guarantees == "estimated"
+    assert "acyclic" in METHOD_TABLE["acyclic"].needs
+
+
+@pytest.mark.parametrize("method", [m for m in METHODS])
+def test_every_method_reports_at_most_its_declared_accuracy(method):
+    # a cyclic MDP: x = 0.5 x' + 0.25 (goal) ...; Pmax from s0 = 1/2 (via a), Pmin = 1/3
+    b, m = _mdp({"s0": [("a", {"s1": 0.5, "goal": 0.5}), ("b", {"s1": 2 / 3, "goal": 1 / 3})],
+                 "s1": [("c", {"s0": 0.5, "fail": 0.5})],
+                 "goal": [("g", {"goal": 1})], "fail": [("f", {"fail": 1})]})
+    target = np.zeros(m.n_states, bool)
+    target[b.state("goal")] = True
+    spec = METHOD_TABLE[method]
+    env = SolverEnv(method=method)
+    if not spec.mdp or "acyclic" in spec.needs:
+        with pytest.raises(UnsupportedError):
+            until_probabilities(m, np.ones(m.n_states, bool), target, opt="max", env=env)
+        return
+    r = until_probabilities(m, np.ones(m.n_states, bool), target, opt="max", env=env)
+    assert r.accuracy.rank >= spec.guarantees.rank
+    # Pmax: x0 = 0.5 + 0.25 x0  ->  x0 = 2/3
+    assert r.values[b.state("s0")] == pytest.approx(float(Fraction(2, 3)), abs=1e-5)
+
+
+def test_solve_system_refuses_a_dtmc_method_on_an_mdp():
+    b, m = _mdp({"s0": [("a", {"s0": 0.5, "goal": 0.5}), ("b", {"goal": 1})],
+                 "goal": [("g", {"goal": 1})]})
+    maybe = np.zeros(m.n_states, bool)
+    maybe[b.state("s0")] = True
+    known = np.zeros(m.n_states)
+    known[b.state("goal")] = 1.0
+    system = make_system(m, maybe, known)
+    with pytest.raises(UnsupportedError, match="DTMCs only"):
+        solve_system(system, "max", SolverEnv(method="linear"))
+
+
+# ------------------------------------------------------------------------------ layered pass
+def _chain():
+    # s0 -> s1 (1/2), s2 (1/4), self (1/4); s1 -> goal (1/3), fail (2/3); s2 -> goal
+    return _dtmc({"s0": {"s1": 0.5, "s2": 0.25, "s0": 0.25}, "s1": {"goal": 1 / 3, "fail": 2 / 3},
+                   "s2": {"goal": 1}, "goal": {"goal": 1}, "fail": {"fail": 1}})
+
+
+def test_one_layered_pass_serves_the_single_and_the_batched_solve():
+    b, m = _chain()
+    n = m.n_states
+    goal = np.zeros(n, bool)
+    goal[b.state("goal")] = True
+    fail = np.zeros(n, bool)
+    fail[b.state("fail")] = True
+    many = reachability_probabilities_many(m, np.stack([goal, fail], axis=1))
+    # by hand: P(F goal | s0) = (1/2 * 1/3 + 1/4) / (3/4) = 5/9; P(F fail | s0) = 4/9
+    assert many.values[b.state("s0"), 0] == pytest.approx(5 / 9, abs=1e-15)
+    assert many.values[b.state("s0"), 1] == pytest.approx(4 / 9, abs=1e-15)
+    assert many.accuracy is Accuracy.EXACT
+    single = reachability_probabilities(m, goal)
+    assert np.array_equal(single.values, many.values[:, 0])
+    # the same pass on a system with a right-hand side
+    maybe = ~(goal | fail)
+    system = make_system(m, maybe, goal.astype(float))
+    layers = acyclic_layers(system)
+    x = layered_pass(layer_plan(system, layers), None)
+    assert x == pytest.approx(acyclic_solve(system, None, layers)[0], abs=1e-15)
+
+
+def test_acyclic_layers_refuse_a_longer_cycle():
+    b, m = _dtmc({"s0": {"s1": 0.5, "goal": 0.5}, "s1": {"s0": 0.5, "goal": 0.5},
+                  "goal": {"goal": 1}})
+    maybe = np.zeros(m.n_states, bool)
+    maybe[[b.state("s0"), b.state("s1")]] = True
+    assert acyclic_layers(make_system(m, maybe, np.zeros(m.n_states))) is None
+
+
+# ------------------------------------------------------------------------------ result type
+def test_numeric_result_accuracy_is_an_enum_compatible_with_strings():
+    r = NumericResult(np.array([0.5]), accuracy="bounded")
+    assert r.accuracy is Accuracy.BOUNDED
+    assert r.accuracy == "bounded" and str(r.accuracy) == "bounded"
+    assert f"{r.accuracy}" == "bounded" and r.accuracy in {"bounded"}
+    assert r.lower is r.values and r.upper is r.values
+    assert weakest("exact", "estimated", Accuracy.BOUNDED) is Accuracy.ESTIMATED
+    with pytest.raises(ValueError, match="bad accuracy tag"):
+        NumericResult(np.array([0.5]), accuracy="roughly")
+
+
+# ------------------------------------------------------------------------------ settings
+@pytest.mark.parametrize("kw", [{"method": "x"}, {"precision": 2.0}, {"precision": 1e-20},
+                                {"max_iterations": 0}])
+def test_bad_solver_settings_raise_a_value_error_from_the_error_tree(kw):
+    with pytest.raises(ValueError) as e:
+        SolverEnv(**kw)
+    assert isinstance(e.value, OptionError) and isinstance(e.value, UserError)
+
+
+def test_unknown_method_names_the_choices():
+    with pytest.raises(OptionError, match="unknown method 'x'; choose one of auto, "):
+        SolverEnv(method="x")
