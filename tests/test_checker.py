@@ -125,7 +125,7 @@ def test_t21_dtmc_conditional():
 def test_unsupported_is_refused_before_computing():
     m = die()
     with pytest.raises(UnsupportedError, match="multi"):
-        mcadas.check(m, 'multi(P>=0.5 [F "six"], P>=0.5 [F "done"])')
+        mcadas.check(m, 'filter(forall, multi(P>=0.5 [F "six"], P>=0.5 [F "done"]))')
 
 
 def test_syntax_errors_carry_position():

@@ -31,7 +31,17 @@ class CheckResult:
         How the number was computed and how long it took.
     scheduler
         An optimal scheduler (:class:`~mcadas.models.Scheduler` or
-        :class:`~mcadas.models.StepScheduler`) for MDP queries when requested.
+        :class:`~mcadas.models.StepScheduler`) for MDP queries when requested; for
+        ``multi(...)`` numerical/achievability queries a
+        :class:`~mcadas.engine.multiobjective.MixtureScheduler` attaining ``value``.
+    pareto, outer, error, schedulers
+        ``multi(...)`` Pareto queries: the inner vertices (n_points x n_objectives array,
+        objective units), the outer approximation's vertices, their distance (absolute)
+        and one deterministic scheduler per inner vertex.  ``error`` is also set for
+        numerical queries (``upper - lower``).
+    multi
+        The full :class:`~mcadas.engine.multiobjective.MultiResult` of a ``multi(...)``
+        query (work model, halfspaces ...).
     """
 
     property: str
@@ -47,6 +57,11 @@ class CheckResult:
     initial_states: np.ndarray | None = None
     scheduler: object | None = None
     notes: tuple = field(default_factory=tuple)
+    pareto: np.ndarray | None = None
+    outer: np.ndarray | None = None
+    error: float | None = None
+    schedulers: tuple = ()
+    multi: object | None = None
 
     @property
     def is_boolean(self) -> bool:
@@ -79,6 +94,9 @@ class CheckResult:
 
     def summary(self) -> str:
         """One line for humans: ``0.48879808 (exact, acyclic, 0.002 s)``."""
+        if self.pareto is not None:
+            return (f"Pareto front: {len(self.pareto)} vertices, outer approximation within "
+                    f"{self.error:.3g} ({self.accuracy}, {self.method}, {self.time_s:.3g} s)")
         v = _fmt(self.value)
         extra = ""
         lo, up = self.value_lower, self.value_upper
@@ -92,10 +110,61 @@ class CheckResult:
                 "accuracy": self.accuracy, "method": self.method,
                 "iterations": int(self.iterations), "states": int(self.states),
                 "time_s": round(float(self.time_s), 6),
-                **({"notes": list(self.notes)} if self.notes else {})}
+                **({"notes": list(self.notes)} if self.notes else {}),
+                **({"pareto": self.pareto.tolist(), "outer": self.outer.tolist()}
+                   if self.pareto is not None else {}),
+                **({"error": float(self.error)} if self.error is not None else {})}
 
     def __repr__(self):
         return f"CheckResult({self.property!r}: {self.summary()})"
+
+
+def plot_pareto(result, path=None, *, ax=None, labels=None, title=None, dpi: int = 120):
+    """Draw a two-objective Pareto front: the inner vertices (each with a scheduler) joined
+    by the segments the mixtures realise, and the outer approximation (matplotlib, imported
+    here).  Saves to ``path`` if given; returns the matplotlib axes."""
+    try:
+        import matplotlib
+        if ax is None and path is not None:
+            matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # pragma: no cover - optional dependency
+        raise ImportError("plotting needs matplotlib (pip install 'mcadas[plot]')") from None
+    P = np.asarray(result.pareto if hasattr(result, "pareto") else result)
+    if P.ndim != 2 or P.shape[1] != 2:
+        raise ValueError("plot_pareto draws fronts of exactly two objectives")
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    order = np.argsort(P[:, 0])
+    ax.plot(P[order, 0], P[order, 1], "o-", color="tab:blue", ms=4,
+            label="achievable (inner vertices)")
+    outer = getattr(result, "outer", None)
+    if outer is not None and len(outer):
+        O = np.asarray(outer)
+        o = np.argsort(O[:, 0])
+        ax.plot(O[o, 0], O[o, 1], "--", color="tab:gray", lw=1,
+                label=f"outer approximation (error {result.error:.2g})")
+    names = labels or (_objective_names(result) if hasattr(result, "property") else None)
+    if names:
+        ax.set_xlabel(names[0])
+        ax.set_ylabel(names[1])
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if path is not None:
+        (fig or ax.figure).savefig(path, dpi=dpi, bbox_inches="tight")
+        if fig is not None:
+            plt.close(fig)
+    return ax
+
+
+def _objective_names(result):
+    m = getattr(result, "multi", None)
+    if m is None:
+        return None
+    return [o.name for o in m.work.objectives]
 
 
 def _fmt(v) -> str:
@@ -105,6 +174,8 @@ def _fmt(v) -> str:
         return "true" if v else "false"
     if v is None:
         return "-"
+    if isinstance(v, str):
+        return v
     f = float(v)
     if math.isinf(f):
         return "inf" if f > 0 else "-inf"
@@ -114,8 +185,8 @@ def _fmt(v) -> str:
 
 
 def _json_value(v):
-    if v is None:
-        return None
+    if v is None or isinstance(v, str):
+        return v
     if isinstance(v, tuple):
         return [_json_value(x) for x in v]
     if isinstance(v, (bool, np.bool_)):

@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from ..errors import NumericalError, UserError
 from ..engine.env import METHODS
+from ..errors import NumericalError, UserError
 from ._models import _add_overrides, _load
 
 
@@ -28,8 +28,9 @@ def register(sub) -> None:
     p.add_argument("--method", default="auto",
                    choices=list(METHODS),
                    help="solution method (default auto: sound)")
-    p.add_argument("--precision", type=float, default=1e-6,
-                   help="required gap between lower and upper bound (default 1e-6)")
+    p.add_argument("--precision", type=float, default=None,
+                   help="required gap between lower and upper bound (default 1e-6; "
+                        "multi(...) queries: 1e-4 absolute)")
     p.add_argument("--absolute", action="store_true",
                    help="precision is absolute (default: relative, as PRISM and Storm)")
     p.add_argument("--max-iterations", type=int, default=None)
@@ -69,7 +70,8 @@ def cmd_check(args) -> int:
     from ..pctl import parse_property
 
     items, consts = _collect(args)
-    env = SolverEnv(method=args.method, precision=args.precision,
+    env = SolverEnv(method=args.method,
+                    **({"precision": args.precision} if args.precision is not None else {}),
                     relative=not args.absolute,
                     **({"max_iterations": args.max_iterations} if args.max_iterations else {}))
     model = _load(args.model, args)
@@ -96,7 +98,9 @@ def cmd_check(args) -> int:
             print(f"{r.property}: {r.summary()}", flush=True)
             for n in r.notes:
                 print(f"  note: {n}")
-        if args.scheduler and r.scheduler is not None:
+        if args.scheduler and r.multi is not None:
+            schedulers.extend(_multi_schedulers(r, model))
+        elif args.scheduler and r.scheduler is not None:
             entry = {"property": r.property, **r.scheduler.to_json()}
             if model.action_labels is not None and entry.get("kind") == "memoryless":
                 rows = model.group_starts[:-1] + r.scheduler.choices
@@ -109,6 +113,36 @@ def cmd_check(args) -> int:
         else:
             _write_atomic(Path(args.scheduler), json.dumps(schedulers))
     return status
+
+
+def _multi_schedulers(r, model) -> list:
+    """One JSON entry per Pareto vertex, or the mixture of a numerical/achievability
+    query (with its randomised memoryless form when there is one)."""
+    from ..engine.multiobjective import mixture_to_randomized
+
+    res = r.multi
+    work = res.work
+    extra = {}
+    if work.memory_of is not None:
+        extra = {"product": {"memory": work.memory, "state": work.state_of.tolist(),
+                             "memory_of": work.memory_of.tolist()}}
+    out = []
+    if res.kind == "pareto":
+        for i, (pt, s) in enumerate(zip(res.pareto, res.schedulers)):
+            e = {"property": r.property, "vertex": i, "point": [float(x) for x in pt],
+                 **s.to_json(), **extra}
+            labels = work.mdp.action_labels
+            if labels is not None:
+                rows = work.mdp.group_starts[:-1] + s.choices
+                e["actions"] = [None if a is None else str(a) for a in labels[rows]]
+            out.append(e)
+    elif res.scheduler is not None:
+        e = {"property": r.property, "value": r.value, **res.scheduler.to_json(), **extra}
+        rz = mixture_to_randomized(work, res.scheduler)
+        if rz is not None:
+            e["memoryless"] = rz.to_json()
+        out.append(e)
+    return out
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -62,6 +62,9 @@ class Checker:
         self._provenance = []
         model = self.model
         init = model.initial_states
+        if isinstance(node, A.Multi):
+            from .multi import check_multi
+            return check_multi(self, node, text)
         if isinstance(node, A.Filter):
             vals = self._values(node.prop, top=True)
             value = self._filter(node, vals.values)
@@ -150,8 +153,7 @@ class Checker:
             self._provenance.append(out)
             return out
         if isinstance(node, A.Multi):
-            raise UnsupportedError("multi-objective queries (multi(...)) are not supported "
-                                   "yet")
+            raise UnsupportedError("multi(...) is supported only at the top of a property")
         if isinstance(node, A.Filter):
             if not top:
                 raise UnsupportedError("filter(...) is supported only at the top of a "

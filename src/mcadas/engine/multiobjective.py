@@ -1,0 +1,1278 @@
+"""Multi-objective model checking of MDPs, formula-free: Pareto fronts with a scheduler for
+every point, achievability and numerical queries (``multi(...)`` in PRISM/Storm syntax).
+
+Method (Forejt, Kwiatkowska, Parker, "Pareto curves for probabilistic model checking",
+ATVA 2012; design/algorithms.md section 12):
+
+1. **Objectives become total rewards** on a *work model*: ``P [phi U psi]`` pays 1 when
+   ``psi`` is first entered, ``R [C<=k]`` pays while fewer than k steps are taken, and so
+   on.  A product with one "still undecided" bit per objective is built only when the
+   objective's decided states are not closed, and a product with a step counter only for
+   step-bounded objectives (a memoryless scheduler of the product is step-dependent on the
+   model).  All objectives are then maximised in *max space* ``y = sign * x`` (minimised
+   objectives negated).
+2. **Weighted sums.**  For a weight vector ``w > 0`` the scalar problem
+   ``max_sigma w . y(sigma)`` is a total-reward problem.  On acyclic work models (the ADAS
+   MDPs: no cycles but self-loops) one exact backward pass over the topological layers
+   computes the weighted optimum, a deterministic memoryless optimal scheduler and, in the
+   same pass, every objective's value under it.  On cyclic models the end components whose
+   rows pay nothing in any objective (*neutral* end components, the Pmax trap) are collapsed
+   once, with an explicit "stay forever" row, and Howard's policy iteration from a proper
+   policy solves the quotient exactly (sparse LU), then one LU with k right-hand sides
+   evaluates the objectives.  Zero weights are raised to a tiny positive floor, so every
+   vertex found is Pareto optimal and ties between choices are broken in favour of the other
+   objectives.
+3. **Refinement.**  The inner approximation is the downward closure of the convex hull of
+   the vertices found; the outer approximation is the intersection of the halfspaces
+   ``w . y <= w . y_w``.  The distance of an outer vertex ``v`` to the inner set is the
+   smallest ``t`` with ``v - t*1`` inside it (absolute, in objective units).  The next
+   weight vector is the normal of the inner facet farthest from the outer vertex with the
+   largest distance; the loop ends when that distance is at most the precision.
+4. **Schedulers.**  Every vertex comes with its deterministic memoryless scheduler (on the
+   work model); a point between vertices is realised by a :class:`MixtureScheduler`
+   (randomise once at the start), which on models whose runs leave every choice state
+   after finitely many visits (e.g. acyclic ones) converts to a randomised memoryless
+   scheduler with the same expected visit counts, hence the same objective values.
+
+The exact linear program over occupation measures (Etessami, Kwiatkowska, Vardi,
+Yannakakis 2008), :func:`lp_weighted` / :func:`lp_achievable` / :func:`lp_optimum`, answers
+the same questions exactly on small models (scipy's HiGHS) and serves as a test oracle.
+
+Conventions (as in Storm): an objective ``Rmax [C]`` (or ``R [F phi]`` maximised) that is
+infinite because an end component with positive reward is reachable is refused with an
+error naming it; choices that make a minimised reward infinite are removed (they are never
+Pareto optimal); ``R [F phi]`` counts the reward collected until phi is first reached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import ModelError, NumericalError, UnsupportedError
+from . import graph
+from .system import System
+
+__all__ = [
+    "MixtureScheduler",
+    "MultiResult",
+    "Objective",
+    "RandomizedScheduler",
+    "WorkModel",
+    "achievable",
+    "build_work_model",
+    "evaluate_objectives",
+    "lp_achievable",
+    "lp_optimum",
+    "lp_point",
+    "lp_weighted",
+    "optimum",
+    "pareto_front",
+    "weighted_optimum",
+]
+
+KINDS = ("until", "total", "cumulative", "reach_reward")
+#: relative floor of every weight (keeps vertices Pareto optimal, breaks ties)
+WEIGHT_FLOOR = 1e-7
+
+
+@dataclass(frozen=True, eq=False)
+class Objective:
+    """One objective, without formulas.
+
+    kind
+        ``until`` (``P [phi U psi]``, with ``steps`` for ``U<=k``), ``total`` (``R [C]``),
+        ``cumulative`` (``R [C<=steps]``) or ``reach_reward`` (``R [F psi]``: reward until
+        psi is first reached).
+    opt
+        ``min`` or ``max`` (the direction that is better).
+    phi, psi
+        State masks (``phi`` defaults to all states).
+    rewards
+        Expected reward per row of the model (reward objectives).
+    bound
+        ``None`` for a ``=?`` objective, or ``(op, threshold)`` with op in
+        ``>= > <= <`` for a constraint.
+    name
+        For messages (the PCTL text).
+    """
+
+    kind: str
+    opt: str
+    phi: np.ndarray | None = None
+    psi: np.ndarray | None = None
+    rewards: np.ndarray | None = None
+    steps: int | None = None
+    bound: tuple | None = None
+    name: str = ""
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown objective kind {self.kind!r}")
+        if self.opt not in ("min", "max"):
+            raise ValueError("opt must be 'min' or 'max'")
+        if self.bound is not None and self.bound[0] not in (">=", ">", "<=", "<"):
+            raise ValueError(f"bad bound {self.bound!r}")
+
+    @property
+    def sign(self) -> float:
+        return 1.0 if self.opt == "max" else -1.0
+
+
+# ----------------------------------------------------------------------------- schedulers
+@dataclass(frozen=True, eq=False)
+class RandomizedScheduler:
+    """A randomised memoryless scheduler: ``probs[r]`` is the probability of playing row r
+    in its state (the probabilities of each state's rows sum to 1)."""
+
+    probs: np.ndarray
+
+    def distribution(self, model, state: int) -> dict:
+        a, b = model.group_starts[state], model.group_starts[state + 1]
+        return {int(i): float(p) for i, p in enumerate(self.probs[a:b]) if p > 0}
+
+    def induced_matrix(self, model) -> sp.csr_matrix:
+        W = sp.csr_matrix((self.probs, (model.row_state, np.arange(model.n_choices))),
+                          shape=(model.n_states, model.n_choices))
+        return (W @ model.transitions).tocsr()
+
+    def row_weights(self, model) -> sp.csr_matrix:
+        return sp.csr_matrix((self.probs, (model.row_state, np.arange(model.n_choices))),
+                             shape=(model.n_states, model.n_choices))
+
+    @property
+    def deterministic(self) -> bool:
+        return bool(((self.probs == 0) | (self.probs == 1)).all())
+
+    def to_json(self) -> dict:
+        nz = np.flatnonzero(self.probs)
+        return {"kind": "randomized", "rows": nz.tolist(),
+                "probabilities": self.probs[nz].tolist()}
+
+
+@dataclass(frozen=True, eq=False)
+class MixtureScheduler:
+    """Pick component j with probability ``weights[j]`` once, at the start, then follow it
+    (each component a memoryless deterministic :class:`~mcadas.models.Scheduler`).  Its
+    objective values are the weighted averages of the components' values."""
+
+    weights: np.ndarray
+    components: tuple
+
+    def to_json(self) -> dict:
+        return {"kind": "mixture", "weights": [float(x) for x in self.weights],
+                "components": [c.to_json() for c in self.components]}
+
+
+# ----------------------------------------------------------------------------- work model
+@dataclass(frozen=True, eq=False)
+class WorkModel:
+    """The model the objectives are total rewards on (the input model, or its product with
+    the objectives' memory).
+
+    ``mdp`` is an :class:`~mcadas.models.Mdp` (initial state 0 for products); ``R`` the
+    reward of every row for every objective (rows x k); ``offset`` the value already
+    collected in the initial state; ``state_of`` / ``memory_of`` the model state and memory
+    of every work state (``memory_of`` is None without a product); ``memory`` describes
+    the memory (``"counter"`` steps taken, capped; ``"bits"`` undecided objectives).
+    """
+
+    mdp: object
+    R: np.ndarray
+    offset: np.ndarray
+    sign: np.ndarray
+    objectives: tuple
+    state_of: np.ndarray
+    memory_of: np.ndarray | None = None
+    memory: dict = field(default_factory=dict)
+    layers: object = None           # acyclic plan (or False when cyclic)
+    quotient: object = None         # cyclic: neutral-EC quotient
+
+    @property
+    def k(self) -> int:
+        return self.R.shape[1]
+
+    @property
+    def init(self) -> int:
+        return int(self.mdp.initial_states[0])
+
+
+def _closed(model, D):
+    """Whether no row of a state in D leads outside D."""
+    rows = D[model.row_state]
+    return bool(graph.row_all(model, D)[rows].all())
+
+
+def build_work_model(model, objectives) -> WorkModel:
+    """Turn the objectives into total-reward objectives on the model or a product."""
+
+    objectives = tuple(objectives)
+    n = model.n_states
+    if model.initial_states.size != 1:
+        raise UnsupportedError("multi-objective queries need exactly one initial state "
+                               f"(the model has {model.initial_states.size})")
+    k = len(objectives)
+    if k == 0:
+        raise UnsupportedError("multi(...) needs at least one objective")
+    true = np.ones(n, bool)
+    need_bit = []
+    K = 0
+    for o in objectives:
+        if o.kind == "until":
+            phi = true if o.phi is None else o.phi
+            D = o.psi | ~phi
+            need_bit.append(not _closed(model, D))
+        elif o.kind == "reach_reward":
+            need_bit.append(not _closed(model, o.psi))
+        else:
+            need_bit.append(False)
+        if o.kind in ("until", "cumulative") and o.steps is not None:
+            if o.steps < 0:
+                raise ModelError(f"{o.name}: step bound must be non-negative")
+            K = max(K, int(o.steps))
+    bits = [i for i in range(k) if need_bit[i]]
+    if not bits and K == 0:
+        return _finish(model, objectives, _rewards_plain(model, objectives),
+                       np.zeros(k), np.arange(n), None, {})
+    return _product(model, objectives, bits, K)
+
+
+def _reward_rows(model, o):
+    if o.rewards is None:
+        raise ModelError(f"{o.name}: a reward objective needs rewards")
+    r = np.asarray(o.rewards, float)
+    if r.shape != (model.n_choices,):
+        raise ModelError(f"{o.name}: rewards must have one entry per choice")
+    if (r < 0).any():
+        raise UnsupportedError(f"{o.name}: negative rewards are not supported")
+    return r
+
+
+def _rewards_plain(model, objectives):
+    n = model.n_states
+    P = model.transitions
+    rs = model.row_state
+    cols = []
+    offset = np.zeros(len(objectives))
+    for i, o in enumerate(objectives):
+        if o.kind == "until":
+            phi = np.ones(n, bool) if o.phi is None else o.phi
+            live = (phi & ~o.psi)[rs]
+            into = P @ o.psi.astype(float)
+            cols.append(np.where(live, into, 0.0))
+            offset[i] = float(o.psi[model.initial_states[0]])
+        elif o.kind == "reach_reward":
+            cols.append(np.where(o.psi[rs], 0.0, _reward_rows(model, o)))
+        else:
+            cols.append(_reward_rows(model, o))
+    return np.stack(cols, axis=1), offset
+
+
+def _product(model, objectives, bits, K):
+    """Reachable product of the model with a step counter 0..K (capped) and one
+    "undecided" bit per objective in ``bits``; vectorised BFS layer by layer."""
+    from ..models.model import Mdp
+
+    n = model.n_states
+    true = np.ones(n, bool)
+    nb = len(bits)
+    C = K + 1
+    M = C * (1 << nb)
+    s0 = int(model.initial_states[0])
+    live_masks = []
+    for i in bits:
+        o = objectives[i]
+        phi = true if o.phi is None else o.phi
+        live_masks.append(phi & ~o.psi if o.kind == "until" else ~o.psi)
+
+    def mem_bits(mem):
+        return mem // C
+
+    # initial memory
+    b0 = 0
+    for j, lm in enumerate(live_masks):
+        if lm[s0]:
+            b0 |= 1 << j
+    m0 = b0 * C
+    P = model.transitions
+    gs = model.group_starts
+    key_id = {}
+    ids = np.full(n * M, -1, np.int64) if n * M <= 60_000_000 else None
+    order_s = [np.array([s0])]
+    order_m = [np.array([m0])]
+    if ids is not None:
+        ids[s0 * M + m0] = 0
+    else:
+        key_id[s0 * M + m0] = 0
+    count = 1
+    frontier_s, frontier_m = order_s[0], order_m[0]
+    live_arr = np.stack(live_masks, axis=1) if nb else np.zeros((n, 0), bool)
+    pow2 = (1 << np.arange(nb)).astype(np.int64)
+    while frontier_s.size:
+        # successors of all rows of the frontier
+        lengths = gs[frontier_s + 1] - gs[frontier_s]
+        rows = np.repeat(gs[frontier_s], lengths) + (
+            np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
+        rmem = np.repeat(frontier_m, lengths)
+        ind, _, owner = graph.gather_rows(P, rows)
+        tm = rmem[owner]
+        c = tm % C
+        b = mem_bits(tm)
+        nc = np.minimum(c + 1, K)
+        if nb:
+            keep = (b[:, None] >> np.arange(nb)[None, :]) & 1
+            nbits = ((keep & live_arr[ind]) * pow2).sum(axis=1)
+        else:
+            nbits = b
+        key = ind * M + nbits * C + nc
+        key = np.unique(key)
+        if ids is not None:
+            new = key[ids[key] < 0]
+            ids[new] = np.arange(count, count + new.size)
+        else:
+            new = np.array([x for x in key.tolist() if x not in key_id], np.int64)
+            for j, x in enumerate(new.tolist()):
+                key_id[x] = count + j
+        count += new.size
+        frontier_s, frontier_m = new // M, new % M
+        order_s.append(frontier_s)
+        order_m.append(frontier_m)
+    ps = np.concatenate(order_s)
+    pm = np.concatenate(order_m)
+    N = ps.size
+
+    def lookup(keys):
+        if ids is not None:
+            return ids[keys]
+        return np.array([key_id[x] for x in keys.tolist()], np.int64)
+
+    # rows of the product: rows of each product state's model state, in order
+    lengths = gs[ps + 1] - gs[ps]
+    rows = np.repeat(gs[ps], lengths) + (
+        np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
+    rowner = np.repeat(np.arange(N), lengths)
+    ind, dat, owner = graph.gather_rows(P, rows)
+    tm = pm[rowner[owner]]
+    c = tm % C
+    b = mem_bits(tm)
+    nc = np.minimum(c + 1, K)
+    if nb:
+        keep = (b[:, None] >> np.arange(nb)[None, :]) & 1
+        nbits = ((keep & live_arr[ind]) * pow2).sum(axis=1)
+    else:
+        nbits = b
+    tgt = lookup(ind * M + nbits * C + nc)
+    PP = sp.csr_matrix((dat, (owner, tgt)), shape=(rows.size, N))
+    k = len(objectives)
+    R = np.zeros((rows.size, k))
+    offset = np.zeros(k)
+    rs = model.row_state
+    src_c = c  # counter at the source, per entry
+    for i, o in enumerate(objectives):
+        if o.kind in ("until",):
+            phi = true if o.phi is None else o.phi
+            if i in bits:
+                j = bits.index(i)
+                live_src = ((b >> j) & 1).astype(bool)
+            else:
+                live_src = (phi & ~o.psi)[rs[rows[owner]]]
+            hit = live_src & o.psi[ind]
+            if o.steps is not None:
+                hit &= src_c + 1 <= o.steps
+            R[:, i] = np.bincount(owner, weights=np.where(hit, dat, 0.0), minlength=rows.size)
+            offset[i] = float(o.psi[s0])
+        else:
+            r = _reward_rows(model, o)[rows]
+            rc = pm[rowner] % C
+            if o.kind == "cumulative" and o.steps is not None:
+                r = np.where(rc < o.steps, r, 0.0)
+            elif o.kind == "reach_reward":
+                if i in bits:
+                    j = bits.index(i)
+                    r = np.where(((pm[rowner] // C) >> j) & 1 == 1, r, 0.0)
+                else:
+                    r = np.where(o.psi[ps[rowner]], 0.0, r)
+            R[:, i] = r
+    labels = {}
+    counts = np.bincount(rowner, minlength=N)
+    al = None if model.action_labels is None else model.action_labels[rows]
+    mdp = Mdp(PP, group_starts=np.concatenate([[0], np.cumsum(counts)]), initial_states=[0],
+              labels=labels, action_labels=al)
+    memory = {"counter": K, "bits": [objectives[i].name for i in bits]}
+    return _finish(mdp, objectives, (R, offset), None, ps, pm, memory, base=model)
+
+
+def _finish(mdp, objectives, R_off, _unused, state_of, memory_of, memory, base=None):
+    R, offset = R_off
+    sign = np.array([o.sign for o in objectives])
+    R, allowed = _finite_rows(mdp, R, sign, objectives)
+    if allowed is not None:
+        mdp, R, state_of, memory_of = _restrict(mdp, R, allowed, state_of, memory_of)
+    return WorkModel(mdp, R, offset, sign, tuple(objectives), np.asarray(state_of),
+                     None if memory_of is None else np.asarray(memory_of), memory)
+
+
+def _finite_rows(mdp, R, sign, objectives):
+    """Refuse infinite maximised rewards; drop rows that make a minimised reward infinite.
+    Returns (R, allowed rows or None)."""
+    from . import total_rewards
+
+    init = int(mdp.initial_states[0])
+    reach = _forward(mdp, np.ones(mdp.n_choices, bool))
+    for i, o in enumerate(objectives):
+        if sign[i] > 0 and o.kind in ("total", "reach_reward") and (R[:, i] > 0).any():
+            in_pos = _positive_ec_states(mdp, R[:, i] > 0)
+            if (in_pos & reach).any():
+                raise UnsupportedError(
+                    f"objective {o.name or i}: the maximal expected reward is infinite (an "
+                    f"end component with positive reward is reachable); like Storm, "
+                    f"multi-objective queries need finite maximised rewards")
+    mins = [i for i, o in enumerate(objectives)
+            if sign[i] < 0 and o.kind in ("total", "reach_reward")]
+    if not mins:
+        return R, None
+    rsum = R[:, mins].sum(axis=1)
+    if not (rsum > 0).any():
+        return R, None
+    vals = total_rewards(mdp, rsum, opt="min").values
+    inf = np.isinf(vals)
+    if inf[init]:
+        names = ", ".join(objectives[i].name or str(i) for i in mins)
+        raise UnsupportedError(f"objectives {names}: no scheduler keeps the minimised "
+                               f"rewards finite (every scheduler collects infinite reward)")
+    if not inf.any():
+        return R, None
+    bad = graph.row_any(mdp, inf)
+    return R, ~bad
+
+
+def _positive_ec_states(mdp, positive_rows):
+    rs = mdp.row_state
+    label, internal = graph.maximal_end_components(mdp, np.ones(mdp.n_states, bool))
+    pos = np.zeros(max(int(label.max()) + 1, 1), bool)
+    pos[label[rs[internal & positive_rows]]] = True
+    in_pos = (label >= 0) & pos[np.maximum(label, 0)]
+    # states that can reach such a component
+    return graph.back_reach(mdp, in_pos)
+
+
+def _forward(mdp, allowed_rows):
+    """States reachable from the initial state using ``allowed_rows``."""
+    P = mdp.transitions
+    gs = mdp.group_starts
+    seen = np.zeros(mdp.n_states, bool)
+    f = np.asarray(mdp.initial_states, np.int64)
+    seen[f] = True
+    while f.size:
+        lengths = gs[f + 1] - gs[f]
+        rows = np.repeat(gs[f], lengths) + (
+            np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
+        rows = rows[allowed_rows[rows]]
+        ind = graph.gather_rows(P, rows)[0]
+        ind = np.unique(ind[~seen[ind]])
+        seen[ind] = True
+        f = ind
+    return seen
+
+
+def _restrict(mdp, R, allowed, state_of, memory_of):
+    """Keep the allowed rows and the states reachable with them (renumbered, initial 0)."""
+    from ..models.model import Mdp
+
+    reach = _forward(mdp, allowed)
+    rows = allowed & reach[mdp.row_state]
+    # renumber: initial first
+    init = int(mdp.initial_states[0])
+    keep = np.flatnonzero(reach)
+    keep = np.concatenate([[init], keep[keep != init]])
+    new = np.full(mdp.n_states, -1, np.int64)
+    new[keep] = np.arange(keep.size)
+    rsel = np.flatnonzero(rows)
+    order = np.argsort(new[mdp.row_state[rsel]], kind="stable")
+    rsel = rsel[order]
+    sub = mdp.transitions[rsel].tocsr()
+    sub = sp.csr_matrix((sub.data, new[sub.indices], sub.indptr), shape=(rsel.size, keep.size))
+    counts = np.bincount(new[mdp.row_state[rsel]], minlength=keep.size)
+    al = None if mdp.action_labels is None else mdp.action_labels[rsel]
+    m2 = Mdp(sub, group_starts=np.concatenate([[0], np.cumsum(counts)]), initial_states=[0],
+             action_labels=al)
+    object.__setattr__(m2, "_mo_rows", rsel)       # parent rows of the kept rows
+    return (m2, R[rsel], np.asarray(state_of)[keep],
+            None if memory_of is None else np.asarray(memory_of)[keep])
+
+
+# ----------------------------------------------------------------------------- oracle
+class _AcyclicPlan:
+    """Rows sorted by the topological layer of their state, self-loops divided out."""
+
+    def __init__(self, mdp, layers):
+        A = mdp.transitions
+        rs = mdp.row_state
+        nr = graph.nnz_rows(A)
+        off = A.indices != rs[nr]
+        self.den = np.bincount(nr[off], weights=A.data[off], minlength=A.shape[0])
+        Aoff = sp.csr_matrix((A.data[off], A.indices[off], np.concatenate(
+            [[0], np.cumsum(np.bincount(nr[off], minlength=A.shape[0]))])), shape=A.shape)
+        row_layer = layers[rs]
+        self.order = np.argsort(row_layer, kind="stable")
+        edges = np.searchsorted(row_layer[self.order], np.arange(int(layers.max()) + 2))
+        self.Ap = Aoff[self.order].tocsr()
+        self.den = self.den[self.order]
+        self.rsp = rs[self.order]
+        self.blocks = []
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            if b <= a:
+                continue
+            owners = self.rsp[a:b]
+            starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
+            self.blocks.append((int(a), int(b), starts, owners[starts],
+                                np.diff(np.append(starts, b - a))))
+        self.gs = mdp.group_starts
+
+
+def _plan(work: WorkModel):
+    if work.layers is None:
+        from .solvers import acyclic_layers
+        from .system import make_system
+        n = work.mdp.n_states
+        system = make_system(work.mdp, np.ones(n, bool), np.zeros(n))
+        layers = acyclic_layers(system)
+        plan = False if layers is None else _AcyclicPlan(work.mdp, layers)
+        object.__setattr__(work, "layers", plan)
+    return work.layers
+
+
+def _floor(w):
+    w = np.asarray(w, float)
+    w = np.maximum(w, 0.0)
+    s = w.max()
+    if s <= 0:
+        raise ValueError("weight vector must have a positive entry")
+    w = w / s
+    return np.maximum(w, WEIGHT_FLOOR)
+
+
+def weighted_optimum(work: WorkModel, w):
+    """``max_sigma w . y`` (max space) with a deterministic memoryless optimal scheduler.
+
+    Returns ``(point, choice, value)``: the objective values (original units, including the
+    initial offset) of the scheduler, its local choice per work state, and the weighted
+    optimum ``w . (sign * point)``.  Exact up to rounding (acyclic pass or policy iteration
+    with sparse LU)."""
+    w = _floor(w)
+    ws = w * work.sign
+    plan = _plan(work)
+    if plan is not False:
+        X, choice = _acyclic_pass(plan, work.R, ws)
+    else:
+        X, choice = _cyclic_solve(work, ws)
+    point = X[work.init] + work.offset
+    return point, choice, float(np.dot(ws, point))
+
+
+def _acyclic_pass(plan: _AcyclicPlan, R, ws):
+    n = plan.gs.size - 1
+    k = R.shape[1]
+    X = np.zeros((n, k))
+    x = np.zeros(n)
+    choice = np.zeros(n, np.int64)
+    Rp = R[plan.order]
+    rho = Rp @ ws
+    for a, b, starts, states, lens in plan.blocks:
+        den = plan.den[a:b]
+        Ab = plan.Ap[a:b]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            val = (Ab @ x + rho[a:b]) / den
+            V = (Ab @ X + Rp[a:b]) / den[:, None]
+        dead = den <= 0
+        if dead.any():
+            # a row that only loops on its state: staying forever pays rho * infinity
+            r = rho[a:b][dead]
+            val[dead] = np.where(r > 0, np.inf, np.where(r < 0, -np.inf, 0.0))
+            Rd = Rp[a:b][dead]
+            V[dead] = np.where(Rd > 0, np.inf, 0.0)
+        red = np.maximum.reduceat(val, starts)
+        hit = val >= np.repeat(red, lens)
+        idx = np.where(hit, np.arange(b - a), b - a)
+        first = np.minimum.reduceat(idx, starts)
+        x[states] = red
+        X[states] = V[first]
+        choice[states] = plan.order[a + first] - plan.gs[states]
+    return X, choice
+
+
+def _quotient(work: WorkModel):
+    """Collapse the neutral end components (no reward in any objective) once."""
+    if work.quotient is None:
+        from .solvers import collapse_end_components
+        from .system import make_system
+        n = work.mdp.n_states
+        system = make_system(work.mdp, np.ones(n, bool), np.zeros(n))
+        zero = ~(work.R != 0).any(axis=1)
+        q, new_id, lab, internal = collapse_end_components(system, zero, stop_rows=True)
+        object.__setattr__(work, "quotient", (system, q, new_id, lab, internal))
+    return work.quotient
+
+
+def _cyclic_solve(work: WorkModel, ws):
+    from .env import SolverEnv
+    from .solvers import policy_iteration, proper_policy
+
+    system, q, new_id, lab, internal = _quotient(work)
+    valid = q.rows >= 0
+    Rq = np.where(valid[:, None], work.R[np.maximum(q.rows, 0)], 0.0)
+    rho = Rq @ ws
+    qs = System(q.A, rho, q.gs, q.states, q.rows, q.closed, q.offdiag, q.leave)
+    ch0 = proper_policy(qs)
+    _, ch, _ = policy_iteration(qs, "max", ch0, SolverEnv(method="policy"))
+    rows = qs.gs[:-1] + ch
+    M = (sp.identity(qs.m, format="csc") - qs.A[rows].tocsc()).tocsc()
+    try:
+        Xq = spla.splu(M).solve(np.ascontiguousarray(Rq[rows]))
+    except RuntimeError as e:  # pragma: no cover - proper policies give regular systems
+        raise NumericalError(f"policy evaluation failed: {e}") from None
+    if Xq.ndim == 1:
+        Xq = Xq[:, None]
+    X = Xq[new_id]
+    choice = _lift_choice(work, system, qs, new_id, lab, internal, ch)
+    return X, choice
+
+
+def _lift_choice(work, system, q, new_id, lab, internal, qchoice):
+    """A choice per work state from the quotient's choice: in a collapsed end component the
+    state owning the chosen exit row plays it, the others move towards it over internal
+    rows; with the "stay" row every state plays an internal row."""
+    mdp = work.mdp
+    n = mdp.n_states
+    gs = mdp.group_starts
+    qrow = q.gs[:-1] + qchoice
+    parent = q.rows[qrow]                     # system row (= mdp row), or -1 (stay)
+    choice = np.zeros(n, np.int64)
+    non = lab < 0 if lab is not None else np.ones(n, bool)
+    p_non = parent[new_id[non]]
+    choice[non] = p_non - gs[:-1][non]
+    if lab is None:
+        return choice
+    inmec = ~non
+    p = parent[new_id]
+    owner_ok = inmec & (p >= 0) & (mdp.row_state[np.maximum(p, 0)] == np.arange(n))
+    internal_rows = np.zeros(mdp.n_choices, bool)
+    internal_rows[system.rows[internal]] = True
+    stay_first = graph.group_first(mdp, internal_rows)
+    stay = np.where(stay_first >= 0, stay_first - gs[:-1], 0)
+    choice = np.where(owner_ok, np.maximum(p, 0) - gs[:-1], np.where(inmec, stay, choice))
+    # states of an exiting component that do not own the exit move towards an owner
+    exiting = np.zeros(n, bool)
+    exiting[inmec] = (p[inmec] >= 0)
+    movers = exiting & ~owner_ok
+    if movers.any():
+        _, dist = graph.back_reach(mdp, owner_ok, internal_rows, distances=True)
+        big = np.iinfo(np.int64).max // 2
+        d = np.where(dist < 0, big, dist)
+        P = mdp.transitions
+        rowmin = np.minimum.reduceat(d[P.indices], P.indptr[:-1])
+        rs = mdp.row_state
+        good = internal_rows & movers[rs] & (rowmin == d[rs] - 1)
+        first = graph.group_first(mdp, good)
+        choice = np.where(movers & (first >= 0), first - gs[:-1], choice)
+    return choice
+
+
+# ----------------------------------------------------------------------------- evaluation
+def induced_chain(mdp, scheduler):
+    """Transition matrix (states x states) of the chain a deterministic (choice array),
+    randomised or mixture-free scheduler induces, and the expected reward rows mapping
+    (states x rows)."""
+    if isinstance(scheduler, RandomizedScheduler):
+        W = scheduler.row_weights(mdp)
+    else:
+        ch = np.asarray(getattr(scheduler, "choices", scheduler), np.int64)
+        rows = mdp.group_starts[:-1] + ch
+        W = sp.csr_matrix((np.ones(mdp.n_states), (np.arange(mdp.n_states), rows)),
+                          shape=(mdp.n_states, mdp.n_choices))
+    return (W @ mdp.transitions).tocsr(), W
+
+
+def evaluate_objectives(work: WorkModel, scheduler) -> np.ndarray:
+    """The objective values (original units) at the initial state under a deterministic or
+    randomised memoryless scheduler of the work model (or a :class:`MixtureScheduler`),
+    each by its own exact chain computation (independent of the optimiser)."""
+    if isinstance(scheduler, MixtureScheduler):
+        return sum(float(l) * evaluate_objectives(work, c)
+                   for l, c in zip(scheduler.weights, scheduler.components))
+    from ..models.model import Dtmc
+    from . import total_rewards
+
+    Pc, W = induced_chain(work.mdp, scheduler)
+    chain = Dtmc(Pc, initial_states=[work.init])
+    out = np.zeros(work.k)
+    for i in range(work.k):
+        r = W @ work.R[:, i]
+        out[i] = total_rewards(chain, r).values[work.init] + work.offset[i]
+    return out
+
+
+def expected_visits(mdp, scheduler, init) -> np.ndarray:
+    """Expected number of visits of every state from ``init`` under a memoryless scheduler
+    (inf for recurrent states)."""
+    Pc, _ = induced_chain(mdp, scheduler)
+    n = mdp.n_states
+    lab = graph.bscc_labels(_ChainView(Pc))
+    trans = lab < 0
+    nu = np.zeros(n)
+    idx = np.flatnonzero(trans)
+    if idx.size:
+        Q = Pc[idx][:, idx]
+        e = np.zeros(idx.size)
+        pos = np.searchsorted(idx, init)
+        if pos < idx.size and idx[pos] == init:
+            e[pos] = 1.0
+            M = (sp.identity(idx.size, format="csc") - Q.T.tocsc()).tocsc()
+            nu[idx] = spla.splu(M).solve(e)
+    reach = graph.back_reach(_ChainView(Pc.T.tocsr(), transpose=True), _onehot(n, init))
+    nu[(~trans) & reach] = np.inf
+    return nu
+
+
+def _onehot(n, i):
+    m = np.zeros(n, bool)
+    m[i] = True
+    return m
+
+
+class _ChainView:
+    """Adapter: a states x states matrix as a model for the graph functions."""
+
+    def __init__(self, P, transpose=False):
+        self.transitions = P
+        n = P.shape[0]
+        self.group_starts = np.arange(n + 1)
+        self.row_state = np.arange(n)
+        self.n_states = n
+        self.n_choices = n
+        self._tp = transpose
+
+    @property
+    def transposed(self):
+        return self.transitions.T.tocsr()
+
+
+def mixture_to_randomized(work: WorkModel, mixture: MixtureScheduler):
+    """The randomised memoryless scheduler with the mixture's expected visit counts
+    (so the same objective values), or None when some component stays forever in a state
+    with several choices (then only the mixture realises the point)."""
+    mdp = work.mdp
+    gs = mdp.group_starts
+    num = np.zeros(mdp.n_choices)
+    multi = np.diff(gs) > 1
+    for lam, comp in zip(mixture.weights, mixture.components):
+        if lam <= 0:
+            continue
+        ch = np.asarray(getattr(comp, "choices", comp))
+        nu = expected_visits(mdp, ch, work.init)
+        if np.isinf(nu[multi]).any():
+            return None
+        nu = np.where(multi, nu, 0.0)        # single-choice states need no weights
+        np.add.at(num, gs[:-1] + ch, lam * nu)
+    tot = np.add.reduceat(num, gs[:-1])
+    probs = np.zeros(mdp.n_choices)
+    has = tot > 0
+    rs = mdp.row_state
+    probs = np.where(has[rs], num / np.where(tot[rs] > 0, tot[rs], 1.0), 0.0)
+    # unvisited states: the first component's choice
+    first = np.asarray(getattr(mixture.components[0], "choices", mixture.components[0]))
+    fill = np.flatnonzero(~has)
+    probs[gs[fill] + first[fill]] = 1.0
+    return RandomizedScheduler(probs)
+
+
+# ----------------------------------------------------------------------------- geometry
+class _Approx:
+    """Inner points (max space) with their schedulers, and outer halfspaces."""
+
+    def __init__(self, work: WorkModel):
+        self.work = work
+        self.points: list[np.ndarray] = []      # max space
+        self.raw: list[np.ndarray] = []         # original units
+        self.choices: list[np.ndarray] = []
+        self.halfspaces: list[tuple[np.ndarray, float]] = []
+        self.queries = 0
+
+    def query(self, w):
+        from ..models.scheduler import Scheduler
+
+        wf = _floor(w)
+        point, choice, value = weighted_optimum(self.work, wf)
+        y = self.work.sign * point
+        scale = max(1.0, float(np.abs(y).max()))
+        self.halfspaces.append((wf, value + 1e-12 * scale * wf.sum()))
+        self.queries += 1
+        for p in self.points:
+            if np.allclose(p, y, rtol=0, atol=1e-13 * scale):
+                return y
+        self.points.append(y)
+        self.raw.append(point)
+        self.choices.append(Scheduler(choice))
+        return y
+
+    # inner facets: rows (n, off) with n >= 0, n . y <= off on the inner set
+    def facets(self, low):
+        Y = np.array(self.points)
+        k = Y.shape[1]
+        if len(Y) == 1:
+            return np.eye(k), Y[0].copy()
+        import itertools
+        pts = []
+        for mask in itertools.product((False, True), repeat=k):
+            m = np.array(mask)
+            Z = Y.copy()
+            Z[:, m] = low[m]
+            pts.append(Z)
+        Z = np.unique(np.concatenate(pts), axis=0)
+        span = Z.max(axis=0) - Z.min(axis=0)
+        if k == 2:
+            return _facets_2d(Y, low)
+        from scipy.spatial import ConvexHull, QhullError
+        try:
+            hull = ConvexHull(Z / np.where(span > 0, span, 1.0))
+        except QhullError:
+            return np.eye(k), Y.max(axis=0)
+        N = hull.equations[:, :k] / np.where(span > 0, span, 1.0)
+        off = -hull.equations[:, k]
+        up = (N >= -1e-12).all(axis=1) & (N.sum(axis=1) > 1e-12)
+        N = np.maximum(N[up], 0.0)
+        off = off[up]
+        s = N.sum(axis=1)
+        return N / s[:, None], off / s
+
+    def outer_vertices(self, low, high):
+        k = len(low)
+        H = np.array([np.append(w, -c) for w, c in self.halfspaces])
+        box_lo = np.hstack([-np.eye(k), low[:, None]])
+        H = np.vstack([H, box_lo])
+        if k == 2:
+            return _vertices_2d(H)
+        from scipy.spatial import HalfspaceIntersection, QhullError
+        inner = low + 0.25 * (np.array(self.points).min(axis=0) - low)
+        try:
+            hs = HalfspaceIntersection(H, inner)
+        except QhullError:
+            return np.array(self.points)
+        return hs.intersections
+
+    def distance(self, V, low):
+        """(max distance, index of the farthest vertex, facet normal for it)."""
+        N, off = self.facets(low)
+        D = (V @ N.T - off[None, :])          # facets normalised to sum(n) = 1
+        d = D.max(axis=1)
+        j = int(np.argmax(d))
+        f = int(np.argmax(D[j]))
+        return float(d[j]), j, N[f]
+
+    def box(self):
+        """Lower corner of the region the approximations are compared in (below every
+        point; the halfspaces bound it from above)."""
+        Y = np.array(self.points)
+        return Y.min(axis=0) - 1.0, Y.max(axis=0)
+
+
+def _facets_2d(Y, low):
+    """Upper-right hull facets of 2-d points (n >= 0, sum n = 1, n . y <= off)."""
+    order = np.lexsort((-Y[:, 1], -Y[:, 0]))      # x descending, then y descending
+    P = Y[order]
+    # keep the Pareto-maximal staircase, then its concave hull
+    front = []
+    best_y = -np.inf
+    for p in P:
+        if p[1] > best_y + 0.0:
+            front.append(p)
+            best_y = p[1]
+    hull = []
+    for p in front:                                 # x descending, y ascending
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            cross = (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])
+            if cross <= 0:    # b lies on or below segment a-p: not a hull vertex
+                hull.pop()
+            else:
+                break
+        hull.append(p)
+    H = np.array(hull)
+    N = [np.array([1.0, 0.0])]
+    off = [H[0, 0]]
+    for a, b in zip(H[:-1], H[1:], strict=True):
+        nrm = np.array([b[1] - a[1], a[0] - b[0]])   # >= 0 for x desc, y asc
+        s = nrm.sum()
+        if s <= 0:
+            continue
+        nrm = nrm / s
+        N.append(nrm)
+        off.append(float(nrm @ a))
+    N.append(np.array([0.0, 1.0]))
+    off.append(H[-1, 1])
+    return np.array(N), np.array(off)
+
+
+def _vertices_2d(H):
+    """Vertices of the 2-d polygon {y : H[:, :2] y + H[:, 2] <= 0} (bounded)."""
+    A = H[:, :2]
+    c = -H[:, 2]
+    i, j = np.triu_indices(len(A), 1)
+    det = A[i, 0] * A[j, 1] - A[i, 1] * A[j, 0]
+    ok = np.abs(det) > 1e-15
+    i, j, det = i[ok], j[ok], det[ok]
+    x = (c[i] * A[j, 1] - A[i, 1] * c[j]) / det
+    y = (A[i, 0] * c[j] - c[i] * A[j, 0]) / det
+    V = np.stack([x, y], axis=1)
+    feas = (V @ A.T <= c[None, :] + 1e-10 * (1.0 + np.abs(c[None, :]))).all(axis=1)
+    V = V[feas]
+    return np.unique(np.round(V, 12), axis=0)
+
+
+# ----------------------------------------------------------------------------- results
+@dataclass(frozen=True, eq=False)
+class MultiResult:
+    """Result of a multi-objective computation (original objective units).
+
+    kind
+        ``pareto``, ``achievability`` or ``numerical``.
+    value
+        Achievability: bool; numerical: the optimum (best lower estimate for max, upper for
+        min, i.e. a value some returned scheduler achieves), or the string ``"infeasible"``.
+    lower, upper
+        Guaranteed bounds of a numerical optimum.
+    pareto
+        Inner vertices (n_points x k), each achieved by ``schedulers[i]``.
+    outer
+        Vertices of the outer approximation (clipped to the box spanned by the front).
+    error
+        Distance of the outer to the inner approximation (absolute).
+    scheduler
+        For numerical/achievability queries: a scheduler achieving ``value`` (mixture).
+    """
+
+    kind: str
+    value: object
+    lower: float | None
+    upper: float | None
+    pareto: np.ndarray
+    outer: np.ndarray
+    error: float
+    schedulers: tuple
+    scheduler: object
+    work: WorkModel
+    queries: int
+    accuracy: str = "bounded"
+    notes: tuple = ()
+    halfspaces: tuple = ()      # (w, c): w . (sign * x) <= c for every scheduler
+
+    def contains_outer(self, x, tol: float = 1e-9) -> bool:
+        """Whether the point ``x`` (objective units) satisfies every outer halfspace."""
+        y = self.work.sign * np.asarray(x, float)
+        return all(float(w @ y) <= c + tol for w, c in self.halfspaces)
+
+    def inner_distance(self, x) -> float:
+        """How far ``x`` (objective units) lies outside the inner approximation: the
+        smallest t such that ``x`` worsened by t in every objective is achieved by a
+        mixture of the vertices (t <= 0 inside)."""
+        from scipy.optimize import linprog
+
+        Y = self.pareto * self.work.sign
+        y = self.work.sign * np.asarray(x, float)
+        m, k = Y.shape
+        # min t  s.t.  sum(l) = 1, l >= 0, Y^T l >= y - t
+        c = np.zeros(m + 1)
+        c[-1] = 1.0
+        A = np.hstack([-Y.T, -np.ones((k, 1))])
+        res = linprog(c, A_ub=A, b_ub=-y, A_eq=np.append(np.ones(m), 0)[None, :], b_eq=[1],
+                      bounds=[(0, None)] * m + [(None, None)], method="highs")
+        return float(res.x[-1])
+
+
+def _to_raw(work, Y):
+    Y = np.asarray(Y, float)
+    return Y * work.sign if Y.size else Y.reshape(0, work.k)
+
+
+def _finish_result(kind, approx: _Approx, err, value=None, lower=None, upper=None,
+                   scheduler=None, notes=(), accuracy="bounded"):
+    work = approx.work
+    raw = np.array(approx.raw) if approx.raw else np.zeros((0, work.k))
+    low, high = approx.box()
+    V = approx.outer_vertices(low, high) if approx.points else np.zeros((0, work.k))
+    # the outer vertices that matter: on the upper boundary (not on the artificial low box)
+    if len(V):
+        V = V[(V > low[None, :] + 1e-9).all(axis=1)]
+    order = np.lexsort(raw.T[::-1]) if len(raw) else np.arange(0)
+    outer = _to_raw(work, V)
+    oorder = np.lexsort(outer.T[::-1]) if len(outer) else np.arange(0)
+    return MultiResult(kind, value, lower, upper, raw[order], outer[oorder], float(err),
+                       tuple(approx.choices[i] for i in order), scheduler, work,
+                       approx.queries, accuracy, tuple(notes), tuple(approx.halfspaces))
+
+
+def pareto_front(work: WorkModel, *, precision: float = 1e-4, max_queries: int = 500,
+                 progress=None) -> MultiResult:
+    """Inner and outer approximation of the Pareto front at most ``precision`` apart."""
+    k = work.k
+    ap = _Approx(work)
+    for i in range(k):
+        ap.query(np.eye(k)[i])
+    err = 0.0
+    notes = []
+    while True:
+        if len(ap.points) == 1 and k > 1:
+            # all axis optima coincide: a single Pareto-optimal point (the outer set is the
+            # box below the ideal point, which that point attains)
+            err = 0.0
+            break
+        low, high = ap.box()
+        V = ap.outer_vertices(low, high)
+        err, _, w = ap.distance(V, low)
+        if progress is not None:
+            progress(ap.queries, err)
+        if err <= precision:
+            break
+        if ap.queries >= max_queries:
+            notes.append(f"stopped after {max_queries} weight vectors with distance {err:.3g}")
+            break
+        ap.query(w)
+    return _finish_result("pareto", ap, max(err, 0.0), notes=notes)
+
+
+def _strict_target(work):
+    """The constraints in max space: (index, threshold, strict)."""
+    out = []
+    for i, o in enumerate(work.objectives):
+        if o.bound is None:
+            continue
+        op, thr = o.bound
+        s = 1.0 if op in (">=", ">") else -1.0
+        if s != work.sign[i]:
+            raise ValueError("constraint direction must match the objective's sign")
+        out.append((i, s * float(thr), op in (">", "<")))
+    return out
+
+
+def achievable(work: WorkModel, *, precision: float = 1e-4, max_queries: int = 500
+               ) -> MultiResult:
+    """Whether all constraints can be met at once (every objective has a bound)."""
+    cons = _strict_target(work)
+    k = work.k
+    c = np.full(k, -np.inf)
+    for i, t, _ in cons:
+        c[i] = t
+    ap = _Approx(work)
+    notes = []
+    for i in range(k):
+        ap.query(np.eye(k)[i])
+    while True:
+        lam = _inner_lp(ap, c, None)
+        if lam is not None:
+            sched = _mixture(ap, lam)
+            return _finish_result("achievability", ap, 0.0, value=True, scheduler=sched,
+                                  notes=notes)
+        for w, v in ap.halfspaces:
+            if float(w @ c) > v:
+                return _finish_result("achievability", ap, 0.0, value=False, notes=notes)
+        low = np.minimum(np.array(ap.points).min(axis=0), c) - 1.0
+        d, _, wdir = ap.distance(c[None, :], low)
+        if d <= 1e-12 * max(1.0, float(np.abs(c).max())) or ap.queries >= max_queries:
+            notes.append(f"the constraint point lies within {d:.3g} of the Pareto front: "
+                         f"decided as achievable up to that distance")
+            return _finish_result("achievability", ap, d, value=True, notes=notes,
+                                  accuracy="estimated")
+        ap.query(wdir)
+
+
+def optimum(work: WorkModel, *, precision: float = 1e-4, max_queries: int = 500
+            ) -> MultiResult:
+    """Optimise the single ``=?`` objective subject to the others' constraints."""
+    cons = _strict_target(work)
+    k = work.k
+    q = [i for i, o in enumerate(work.objectives) if o.bound is None]
+    if len(q) != 1:
+        raise ValueError("a numerical query has exactly one =? objective")
+    q = q[0]
+    c = np.full(k, -np.inf)
+    for i, t, _ in cons:
+        c[i] = t
+    ap = _Approx(work)
+    for i in range(k):
+        ap.query(np.eye(k)[i])
+    notes = []
+    while True:
+        up, ystar = _outer_lp(ap, c, q)
+        if up is None:
+            return _finish_result("numerical", ap, 0.0, value="infeasible",
+                                  notes=("the constraints cannot be met by any scheduler",),
+                                  accuracy="exact")
+        res = _inner_lp(ap, c, q)
+        lo = None if res is None else float(np.dot(res, np.array(ap.points)[:, q]))
+        if lo is not None and up - lo <= precision:
+            break
+        if ap.queries >= max_queries:
+            notes.append(f"stopped after {max_queries} weight vectors")
+            break
+        low = np.minimum(np.array(ap.points).min(axis=0), np.where(np.isfinite(c), c, np.inf)
+                         ) - 1.0
+        d, _, wdir = ap.distance(ystar[None, :], low)
+        if d <= 0:
+            break
+        ap.query(wdir)
+    if res is None:
+        return _finish_result("numerical", ap, up - (lo or -np.inf), value=None,
+                              notes=tuple(notes) + ("no achieving scheduler found",),
+                              accuracy="estimated")
+    s = work.sign[q]
+    sched = _mixture(ap, res)
+    value = s * lo
+    lower, upper = (lo, up) if s > 0 else (-up, -lo)
+    return _finish_result("numerical", ap, up - lo, value=float(value), lower=float(lower),
+                          upper=float(upper), scheduler=sched, notes=notes)
+
+
+def _mixture(ap: _Approx, lam):
+    keep = np.flatnonzero(lam > 1e-12)
+    wts = lam[keep] / lam[keep].sum()
+    return MixtureScheduler(wts, tuple(ap.choices[i] for i in keep))
+
+
+def _inner_lp(ap: _Approx, c, q):
+    """lambda over the points with sum(lambda p) >= c (and max of coordinate q), or None."""
+    from scipy.optimize import linprog
+
+    Y = np.array(ap.points)
+    m = Y.shape[0]
+    fin = np.isfinite(c)
+    A_ub = -Y.T[fin]
+    b_ub = -c[fin]
+    obj = np.zeros(m) if q is None else -Y[:, q]
+    scale = max(1.0, float(np.abs(Y).max()))
+    for slack in (0.0, 1e-12 * scale):
+        res = linprog(obj, A_ub=A_ub if fin.any() else None,
+                      b_ub=b_ub + slack if fin.any() else None,
+                      A_eq=np.ones((1, m)), b_eq=[1.0], bounds=(0, None), method="highs")
+        if res.status == 0:
+            break
+    if res.status != 0:
+        return None
+    lam = np.maximum(res.x, 0)
+    return lam / lam.sum()
+
+
+def _outer_lp(ap: _Approx, c, q):
+    """max y_q over the outer approximation with y >= c; (value, point) or (None, None)."""
+    from scipy.optimize import linprog
+
+    k = len(c)
+    W = np.array([w for w, _ in ap.halfspaces])
+    v = np.array([x for _, x in ap.halfspaces])
+    fin = np.isfinite(c)
+    obj = -np.eye(k)[q]
+    bounds = [(float(c[i]) if fin[i] else None, None) for i in range(k)]
+    # the point is unbounded below in unconstrained coordinates; bound them by the points
+    Y = np.array(ap.points)
+    for i in range(k):
+        if not fin[i]:
+            bounds[i] = (float(Y[:, i].min()) - 1.0, None)
+    scale = max(1.0, float(np.abs(Y).max()))
+    res = linprog(obj, A_ub=W, b_ub=v + 1e-12 * scale, bounds=bounds, method="highs")
+    if res.status != 0:
+        return None, None
+    return float(res.x[q]), res.x
+
+
+# ----------------------------------------------------------------------------- exact LP
+def _lp_structure(work: WorkModel):
+    """Occupation-measure LP data: flow matrix over states (rows: states, cols: rows +
+    stop rows of neutral end components), objective rows (k x cols)."""
+    mdp = work.mdp
+    n, R = mdp.n_states, mdp.n_choices
+    zero = ~(work.R != 0).any(axis=1)
+    label, _ = graph.maximal_end_components(mdp, np.ones(n, bool), zero)
+    stop_states = np.flatnonzero(label >= 0)
+    P = mdp.transitions
+    out = sp.csr_matrix((np.ones(R), (mdp.row_state, np.arange(R))), shape=(n, R))
+    flow = out - P.T.tocsr()
+    S = sp.csr_matrix((np.ones(stop_states.size), (stop_states, np.arange(stop_states.size))),
+                      shape=(n, stop_states.size))
+    A_eq = sp.hstack([flow, S]).tocsc()
+    b = np.zeros(n)
+    b[work.init] = 1.0
+    Robj = np.hstack([work.R.T, np.zeros((work.k, stop_states.size))])
+    return A_eq, b, Robj, stop_states
+
+
+def _lp_solve(work, obj, A_ub=None, b_ub=None):
+    from scipy.optimize import linprog
+
+    A_eq, b, Robj, stops = _lp_structure(work)
+    res = linprog(obj(Robj), A_ub=None if A_ub is None else A_ub(Robj),
+                  b_ub=b_ub, A_eq=A_eq, b_eq=b, bounds=(0, None), method="highs")
+    return res, Robj, stops
+
+
+def _lp_scheduler(work, x, stops):
+    mdp = work.mdp
+    R = mdp.n_choices
+    y = np.maximum(x[:R], 0)
+    tot = np.add.reduceat(y, mdp.group_starts[:-1])
+    rs = mdp.row_state
+    probs = np.where(tot[rs] > 0, y / np.where(tot[rs] > 0, tot[rs], 1), 0.0)
+    fill = np.flatnonzero(tot <= 0)
+    probs[mdp.group_starts[fill]] = 1.0
+    return RandomizedScheduler(probs)
+
+
+def lp_weighted(work: WorkModel, w) -> float:
+    """Exact ``max_sigma w . y`` (max space) by the occupation-measure LP."""
+    ws = np.asarray(w, float) * work.sign
+    res, _, _ = _lp_solve(work, lambda Ro: -(ws @ Ro))
+    if res.status == 3:
+        return np.inf
+    if res.status != 0:
+        raise NumericalError(f"LP failed: {res.message}")
+    return float(-res.fun + ws @ work.offset)
+
+
+def lp_point(work: WorkModel, w) -> np.ndarray:
+    """The objective values (original units) of an LP-optimal scheduler for the weights
+    ``w`` (max space)."""
+    ws = np.asarray(w, float) * work.sign
+    res, Robj, _ = _lp_solve(work, lambda Ro: -(ws @ Ro))
+    if res.status != 0:
+        raise NumericalError(f"LP failed: {res.message}")
+    return Robj @ res.x + work.offset
+
+
+def lp_achievable(work: WorkModel, thresholds) -> bool:
+    """Exact: is there a scheduler with ``sign * x >= thresholds`` (max space; -inf for
+    unconstrained objectives)?"""
+    t = np.asarray(thresholds, float)
+    fin = np.isfinite(t)
+    S = work.sign
+    res, _, _ = _lp_solve(work, lambda Ro: np.zeros(Ro.shape[1]),
+                          A_ub=lambda Ro: -(S[:, None] * Ro)[fin],
+                          b_ub=-(t - S * work.offset)[fin])
+    return res.status == 0
+
+
+def lp_optimum(work: WorkModel, q: int, thresholds):
+    """Exact: max of objective q (max space) subject to the thresholds; returns
+    ``(value in original units or "infeasible", randomised memoryless scheduler)``."""
+    t = np.asarray(thresholds, float)
+    fin = np.isfinite(t)
+    S = work.sign
+    res, _, stops = _lp_solve(work, lambda Ro: -S[q] * Ro[q],
+                              A_ub=(lambda Ro: -(S[:, None] * Ro)[fin]) if fin.any() else None,
+                              b_ub=-(t - S * work.offset)[fin] if fin.any() else None)
+    if res.status == 2:
+        return "infeasible", None
+    if res.status != 0:
+        raise NumericalError(f"LP failed: {res.message}")
+    val = S[q] * (-res.fun) + work.offset[q]
+    return float(val), _lp_scheduler(work, res.x, stops)

@@ -1,0 +1,312 @@
+"""Multi-objective model checking: hand-solved examples, the exact occupation-measure LP
+(scipy HiGHS) on random MDPs, every returned scheduler re-checked on its induced chain,
+PRISM's published Pareto points of the lane-penalising study, and the CLI."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from storm_util import random_model
+
+import mcadas
+from mcadas.engine import multiobjective as mo
+from mcadas.errors import UnsupportedError
+from mcadas.models import ModelBuilder
+
+
+def build(spec, init="s0", rewards=None, labels=None):
+    """spec: {state: [(action, {succ: prob}), ...]}; rewards {(state, action): r}."""
+    b = ModelBuilder("mdp")
+    for s, choices in spec.items():
+        for a, dist in choices:
+            b.add_choice(s, dist, action=a, reward=(rewards or {}).get((s, a), 0.0))
+    for name, states in (labels or {}).items():
+        b.add_label(name, [b.state(s) for s in states])
+    return b.build(initial=init)
+
+
+# s0: "a" reaches A, "b" reaches B, "c" splits evenly, "d" goes to the sink X
+SPLIT = {"s0": [("a", {"A": 1}), ("b", {"B": 1}), ("c", {"A": .5, "B": .5}), ("d", {"X": 1})],
+         "A": [("stay", {"A": 1})], "B": [("stay", {"B": 1})], "X": [("stay", {"X": 1})]}
+
+
+@pytest.fixture(scope="module")
+def split():
+    return build(SPLIT, labels={"A": ["A"], "B": ["B"], "X": ["X"]})
+
+
+def test_hand_pareto_segment(split):
+    # by hand: the achievable set is the triangle below the segment (1,0)-(0,1)
+    r = mcadas.check(split, 'multi(Pmax=? [F "A"], Pmax=? [F "B"])', precision=1e-6)
+    assert r.pareto.shape == (2, 2)
+    assert np.allclose(r.pareto, [[0, 1], [1, 0]], atol=1e-12)
+    assert r.error <= 1e-6
+    # the outer approximation lies on/above the segment and within the error of it
+    assert (r.outer.sum(axis=1) >= 1 - 1e-9).all()
+    assert (r.outer.sum(axis=1) <= 1 + 2 * r.error + 1e-9).all()
+    # each vertex's scheduler reproduces it on the induced chain
+    for pt, s in zip(r.pareto, r.schedulers):
+        d = split.induced_dtmc(s)
+        assert mcadas.check(d, 'P=? [F "A"]').value == pytest.approx(pt[0], abs=1e-12)
+        assert mcadas.check(d, 'P=? [F "B"]').value == pytest.approx(pt[1], abs=1e-12)
+
+
+def test_hand_min_and_max(split):
+    # max A and min B at once: "a" does both (a single Pareto point)
+    r = mcadas.check(split, 'multi(Pmax=? [F "A"], Pmin=? [F "B"])')
+    assert np.allclose(r.pareto, [[1, 0]])
+    # min A and min B: the sink choice d gives (0, 0)
+    r = mcadas.check(split, 'multi(Pmin=? [F "A"], Pmin=? [F "B"])')
+    assert np.allclose(r.pareto, [[0, 0]])
+
+
+def test_hand_numerical_and_mixture(split):
+    # max P(F A) subject to P(F B) >= 0.3: 0.7, by hand (mass 1 split between A and B)
+    r = mcadas.check(split, 'multi(Pmax=? [F "A"], P>=0.3 [F "B"])', scheduler=True)
+    assert r.value == pytest.approx(0.7, abs=1e-9)
+    assert r.value_lower <= 0.7 + 1e-12 and r.value_upper >= 0.7 - 1e-12
+    mix = r.scheduler
+    assert isinstance(mix, mo.MixtureScheduler)
+    work = r.multi.work
+    vals = mo.evaluate_objectives(work, mix)
+    assert vals[0] == pytest.approx(0.7, abs=1e-9) and vals[1] >= 0.3 - 1e-9
+    # the randomised memoryless form plays a with 0.7 and b with 0.3 (or c/a/b mixes that
+    # give the same point); re-checked on its own induced chain
+    rz = mo.mixture_to_randomized(work, mix)
+    assert rz is not None
+    assert np.allclose(mo.evaluate_objectives(work, rz), vals, atol=1e-12)
+    # the exact LP agrees
+    val, lp_sched = mo.lp_optimum(work, 0, [-np.inf, 0.3])
+    assert val == pytest.approx(0.7, abs=1e-9)
+    assert np.allclose(mo.evaluate_objectives(work, lp_sched), [0.7, 0.3], atol=1e-9)
+
+
+def test_hand_achievability_and_infeasible(split):
+    assert mcadas.check(split, 'multi(P>=0.7 [F "A"], P>=0.3 [F "B"])').value is True
+    assert mcadas.check(split, 'multi(P>=0.7 [F "A"], P>=0.31 [F "B"])').value is False
+    assert mcadas.check(split, 'multi(P>=0.5 [F "A"], P<=0.2 [F "B"])').value is True
+    r = mcadas.check(split, 'multi(Pmax=? [F "A"], P>=0.7 [F "B"], P>=0.4 [F "X"])')
+    assert r.value == "infeasible"
+    assert r.to_json()["value"] == "infeasible"
+
+
+def test_step_bounded_objectives_need_step_dependent_schedulers():
+    # s0 -> (wait) s1 -> (go) G needs 2 steps; "now" reaches H at once.  F<=1 H vs F G:
+    # Pareto points (1, 0) [now] and (0, 1) [wait]; with F<=2 G also fine.  Step-bounded
+    # objectives run on the product with a step counter.
+    m = build({"s0": [("now", {"H": 1}), ("wait", {"s1": 1})],
+               "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
+               "G": [("g", {"G": 1})], "H": [("h", {"H": 1})]},
+              labels={"G": ["G"], "H": ["H"]})
+    r = mcadas.check(m, 'multi(Pmax=? [F<=1 "H"], Pmax=? [F<=2 "G"])')
+    assert np.allclose(r.pareto, [[0, 1], [1, 0]], atol=1e-12)
+    # with 1 step G is unreachable: the front collapses to (1, 0)
+    r = mcadas.check(m, 'multi(Pmax=? [F<=1 "H"], Pmax=? [F<=1 "G"])')
+    assert np.allclose(r.pareto, [[1, 0]])
+    assert r.multi.work.memory_of is not None
+    # cumulative reward C<=3 of the "back" loop (reward 1) vs reaching G within 3 steps
+    m2 = build({"s0": [("wait", {"s1": 1})],
+                "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
+                "G": [("g", {"G": 1})]}, rewards={("s1", "back"): 1.0},
+               labels={"G": ["G"]})
+    r = mcadas.check(m2, 'multi(Rmax=? [C<=4], Pmax=? [F<=4 "G"])')
+    # by hand: back at step 1 and go at step 3 -> reward 1 and G at step 4 (1, 1);
+    # back twice -> reward 2 and no G within 4 steps: (2, 0)
+    assert np.allclose(r.pareto, [[1, 1], [2, 0]], atol=1e-12)
+    for pt, s in zip(r.pareto, r.schedulers):
+        assert np.allclose(mo.evaluate_objectives(r.multi.work, s), pt, atol=1e-12)
+
+
+def test_rmax_infinite_is_refused_and_rmin_infinite_choices_dropped():
+    m = build({"s0": [("loop", {"s0": 1}), ("out", {"G": 1})], "G": [("g", {"G": 1})]},
+              rewards={("s0", "loop"): 1.0}, labels={"G": ["G"]})
+    with pytest.raises(UnsupportedError, match=r"Rmax=\? \[C\].*infinite"):
+        mcadas.check(m, 'multi(Rmax=? [C], Pmax=? [F "G"])')
+    # minimising: staying forever costs infinity, so only "out" is Pareto optimal
+    r = mcadas.check(m, 'multi(Rmin=? [C], Pmin=? [F "G"])')
+    assert np.allclose(r.pareto, [[0, 1]])
+
+
+def test_neutral_end_component_is_not_a_trap():
+    # s0 <-> s1 with no reward is a neutral end component; leaving it reaches G (0.5) or
+    # B (0.5) from s1, or G surely from s0 at cost 1.  Max P(F G) = 1 needs to leave.
+    m = build({"s0": [("to1", {"s1": 1}), ("exit", {"G": 1})],
+               "s1": [("to0", {"s0": 1}), ("gamble", {"G": .5, "B": .5})],
+               "G": [("g", {"G": 1})], "B": [("b", {"B": 1})]},
+              rewards={("s0", "exit"): 1.0}, labels={"G": ["G"], "B": ["B"]})
+    r = mcadas.check(m, 'multi(Pmax=? [F "G"], Rmin=? [C])')
+    # by hand: (1, 1) via exit, (0.5, 0) via gamble; staying forever gives (0, 0), dominated
+    assert np.allclose(r.pareto, [[0.5, 0], [1, 1]], atol=1e-12)
+    for pt, s in zip(r.pareto, r.schedulers):
+        d = m.induced_dtmc(s)
+        assert mcadas.check(d, 'P=? [F "G"]').value == pytest.approx(pt[0], abs=1e-12)
+        assert mcadas.check(d, 'R=? [C]').value == pytest.approx(pt[1], abs=1e-12)
+
+
+def test_dtmc_objectives_are_evaluated():
+    b = ModelBuilder("dtmc")
+    for s, t, p in [(0, 1, .25), (0, 2, .75), (1, 1, 1), (2, 2, 1)]:
+        b.add_transition(s, t, p)
+    b.add_label("one", [1])
+    b.add_label("two", [2])
+    d = b.build()
+    r = mcadas.check(d, 'multi(P=? [F "one"], P=? [F "two"])')
+    assert np.allclose(r.pareto, [[0.25, 0.75]])
+    assert mcadas.check(d, 'multi(P>=0.25 [F "one"], P<=0.75 [F "two"])').value is True
+    assert mcadas.check(d, 'multi(P>=0.3 [F "one"])').value is False
+
+
+# ----------------------------------------------------------------------------- random MDPs
+QUERIES = ['multi(Pmax=? [F "goal"], Pmin=? [F "b"])',
+           'multi(Pmax=? [F "goal"], Pmax=? [F "b"])',
+           'multi(Pmax=? ["a" U "goal"], Pmax=? [F "b"], Pmin=? [F "goal"])',
+           'multi(Pmax=? [F<=3 "goal"], Pmax=? [F "b"])']
+
+
+def _random(seed):
+    return random_model(seed, "mdp", n_range=(4, 18)).model
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("query", QUERIES)
+def test_random_fronts_against_exact_lp(seed, query):
+    m = _random(seed)
+    eps = 1e-4
+    r = mcadas.check(m, query, precision=eps)
+    res = r.multi
+    work = res.work
+    k = work.k
+    rng = np.random.default_rng(seed)
+    Y = r.pareto * work.sign
+    for _ in range(6):
+        w = rng.random(k) + 1e-3
+        exact = mo.lp_weighted(work, w)          # max over all schedulers (LP, exact)
+        inner = float((Y @ w).max())
+        assert inner <= exact + 1e-9             # vertices are achievable
+        # the outer approximation contains the exact optimum in every direction
+        assert res.contains_outer(mo.lp_point(work, w), tol=1e-9)
+        assert exact - inner <= (r.error + 1e-9) * w.sum()
+    for pt, s in zip(r.pareto, r.schedulers):
+        assert np.allclose(mo.evaluate_objectives(work, s), pt, atol=1e-9)
+        assert res.contains_outer(pt)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_weighted_sums_exact(seed):
+    m = _random(seed)
+    r = mcadas.check(m, QUERIES[0])
+    work = r.multi.work
+    rng = np.random.default_rng(100 + seed)
+    for _ in range(5):
+        w = rng.random(2) + 1e-3
+        point, choice, value = mo.weighted_optimum(work, w)
+        wf = mo._floor(w)
+        assert value == pytest.approx(mo.lp_weighted(work, wf), abs=1e-9)
+        assert np.allclose(mo.evaluate_objectives(work, choice), point, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_numerical_against_exact_lp(seed):
+    m = _random(seed)
+    rng = np.random.default_rng(seed)
+    t = float(np.round(rng.random() * 0.6, 2))
+    q = f'multi(Pmax=? [F "goal"], P>={t} [F "b"])'
+    r = mcadas.check(m, q, scheduler=True, precision=1e-6)
+    work = r.multi.work
+    exact, _ = mo.lp_optimum(work, 0, [-np.inf, t])
+    if exact == "infeasible":
+        assert r.value == "infeasible"
+        assert not mo.lp_achievable(work, [-np.inf, t])
+        return
+    assert r.value_lower - 1e-9 <= exact <= r.value_upper + 1e-9
+    assert r.value == pytest.approx(exact, abs=1e-6 + 1e-9)
+    vals = mo.evaluate_objectives(work, r.scheduler)
+    assert vals[0] == pytest.approx(r.value, abs=1e-9) and vals[1] >= t - 1e-9
+    ach = mcadas.check(m, f'multi(P>={exact - 1e-3:.6f} [F "goal"], P>={t} [F "b"])').value
+    assert ach is True
+    if exact + 1e-3 <= 1:
+        assert mcadas.check(m, f'multi(P>={exact + 1e-3:.6f} [F "goal"], '
+                               f'P>={t} [F "b"])').value is False
+
+
+# ----------------------------------------------------------------------------- PRISM
+LANE = "reference/cbc_adas/explicit/adas_v5_L400_lane_penalising_1_30_22_50"
+
+
+@pytest.fixture(scope="module")
+def lane(shared_dir_module):
+    return mcadas.load_model(shared_dir_module / LANE / "out.tra")
+
+
+@pytest.fixture(scope="module")
+def shared_dir_module():
+    from conftest import SHARED
+    if not SHARED.is_dir():
+        pytest.skip(f"shared reference data not found at {SHARED}")
+    return SHARED
+
+
+def test_lane_penalising_front_contains_prism_points(lane, shared_dir_module):
+    text = (shared_dir_module / LANE / "prism_paretopoints_Pmin_crash_vs_Rmin_C.txt").read_text()
+    import ast
+    prism = np.array(ast.literal_eval(text))
+    r = mcadas.check(lane, 'multi(Pmin=? [F crashed], Rmin=? [C])')
+    assert r.error <= 1e-4
+    res = r.multi
+    for p in prism:
+        # PRISM's points are achievable: inside our outer approximation, and within our
+        # error (plus PRISM's value-iteration error, 1e-6) of our inner one
+        assert res.contains_outer(p, tol=1e-6)
+        assert res.inner_distance(p) <= r.error + 1e-6
+    # the extremes: Pmin [F crashed] (PRISM) and Rmin [C] (Storm: 1.56898139761965)
+    assert r.pareto[:, 0].min() == pytest.approx(0.14441734468692008, abs=1e-9)
+    assert r.pareto[:, 1].min() == pytest.approx(1.56898139761965, abs=1e-9)
+    for pt, s in zip(r.pareto, r.schedulers):
+        d = lane.induced_dtmc(s)
+        assert mcadas.check(d, "P=? [F crashed]").value == pytest.approx(pt[0], abs=1e-9)
+        assert mcadas.check(d, "R=? [C]").value == pytest.approx(pt[1], abs=1e-9)
+
+
+def test_lane_penalising_policy_for_bound(lane):
+    r = mcadas.check(lane, 'multi(Pmin=? [F crashed], R<=1.8 [C])', scheduler=True)
+    work = r.multi.work
+    exact, _ = mo.lp_optimum(work, 0, [-np.inf, -1.8])
+    assert r.value_lower - 1e-9 <= exact <= r.value_upper + 1e-9
+    rz = mo.mixture_to_randomized(work, r.scheduler)
+    assert rz is not None and not rz.deterministic
+    chain = mcadas.models.Dtmc(rz.induced_matrix(lane), initial_states=lane.initial_states,
+                               labels=lane.labels,
+                               rewards={"": mcadas.models.RewardModel(
+                                   state=rz.row_weights(lane) @ mcadas.engine.row_rewards(lane))},
+                               valuations=lane.valuations)
+    assert mcadas.check(chain, "P=? [F crashed]").value == pytest.approx(r.value, abs=1e-9)
+    assert mcadas.check(chain, "R=? [C]").value <= 1.8 + 1e-9
+
+
+# ----------------------------------------------------------------------------- CLI
+def test_cli_json_and_schedulers(tmp_path, split):
+    from mcadas.models.io import save_model
+    path = tmp_path / "m.npz"
+    save_model(split, path)
+    out = tmp_path / "s.json"
+    cp = subprocess.run([sys.executable, "-m", "mcadas", "check", str(path),
+                         'multi(Pmax=? [F "A"], Pmax=? [F "B"])',
+                         'multi(Pmax=? [F "A"], P>=0.3 [F "B"])', "--json",
+                         "--scheduler", str(out)], capture_output=True, text=True,
+                        check=False)
+    assert cp.returncode == 0, cp.stderr
+    lines = [json.loads(x) for x in cp.stdout.splitlines()]
+    assert np.allclose(lines[0]["pareto"], [[0, 1], [1, 0]])
+    assert lines[0]["error"] <= 1e-4 and "outer" in lines[0]
+    assert lines[1]["value"] == pytest.approx(0.7, abs=1e-9)
+    sch = json.loads(out.read_text())
+    assert [e.get("vertex") for e in sch] == [0, 1, None]
+    assert sch[0]["kind"] == "memoryless" and sch[2]["kind"] == "mixture"
+    assert "memoryless" in sch[2]
+    bad = subprocess.run([sys.executable, "-m", "mcadas", "check", str(path),
+                          'multi(P=? [F "A"], Pmax=? [F "B"])'], capture_output=True,
+                         text=True, check=False)
+    assert bad.returncode == 2
+    assert "Pmin=? or Pmax=?" in bad.stderr and "Traceback" not in bad.stderr
