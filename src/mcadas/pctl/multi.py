@@ -87,7 +87,13 @@ def objectives_of(node: A.Multi, checker) -> list:
             if o.steps:
                 rew = np.ones(model.n_choices)
             else:
-                rew = engine.row_rewards(model, _reward_name(o.reward, model))
+                rname = _reward_name(o.reward, model)
+                if rname is None and len(model.rewards) > 1 and "" not in model.rewards:
+                    raise UnsupportedError(
+                        f"{name}: the model has several reward structures "
+                        f"({', '.join(sorted(model.rewards))}); name one, e.g. "
+                        f"R{{\"{sorted(model.rewards)[0]}\"}}")
+                rew = engine.row_rewards(model, rname)
             p = o.path
             if isinstance(p, A.Cumulative):
                 if p.bound is None:
