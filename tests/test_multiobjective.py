@@ -310,3 +310,74 @@ def test_cli_json_and_schedulers(tmp_path, split):
                          text=True, check=False)
     assert bad.returncode == 2
     assert "Pmin=? or Pmax=?" in bad.stderr and "Traceback" not in bad.stderr
+
+
+# ----------------------------------------------------------------------------- ADAS
+@pytest.fixture(scope="module")
+def adas_v5(shared_dir_module):
+    from mcadas.adas import load_tables
+    return load_tables(shared_dir_module / "reference/cbc_adas/tables/adas_v5")
+
+
+def test_adas_lane_front_equals_prism_export_and_policy(adas_v5, lane):
+    from mcadas.adas import Scenario
+    from mcadas.adas.tradeoff import lane_front
+    tr = lane_front(Scenario(1, 30, 22, 50, length=400), adas_v5)
+    # the model mcadas builds has the PRISM export's size, and the same front
+    assert tr.model.n_states == lane.n_states
+    ref = mcadas.check(lane, 'multi(Pmin=? [F crashed], Rmin=? [C])')
+    assert tr.pareto.shape == ref.pareto.shape
+    assert np.allclose(tr.pareto, ref.pareto, atol=1e-9)
+    pol = tr.policy(bound=1.8)
+    # the policy's chain, re-checked objective by objective
+    chain = pol.induced_dtmc()
+    crash = mcadas.check(chain, 'P=? [F "crash"]').value
+    steps = mcadas.check(chain, 'R=? [C]').value
+    assert crash == pytest.approx(pol.point[0], abs=1e-9)
+    assert steps <= 1.8 + 1e-9
+    assert len(pol.randomised_states()) >= 1
+    table = pol.table()
+    assert table["randomised"].any()
+    row = int(np.flatnonzero(table["randomised"])[0])
+    probs = [float(x.split("=")[1]) for x in table["distribution"][row].split(";")]
+    assert sum(probs) == pytest.approx(1.0) and len(probs) >= 2
+    runs = pol.sample_runs(4000, seed=3)
+    st = runs.stats()
+    assert abs(st.crash_rate - crash) <= 4 * st.crash_se + 1e-3
+
+
+def test_adas_unsafe_adversary_thesis_value(adas_v5):
+    from mcadas.adas import Scenario
+    from mcadas.adas.tradeoff import unsafe_front
+    tr = unsafe_front(Scenario(1, 30, 22, 50, length=400), adas_v5)
+    pol = tr.policy(bound=0.5)
+    # thesis: 0.5326
+    assert pol.point[0] == pytest.approx(0.5326, abs=5e-5)
+    assert pol.point[1] >= 0.5 - 1e-9
+
+
+def test_cli_adas_pareto(tmp_path, shared_dir_module):
+    tabs = shared_dir_module / "reference/cbc_adas/tables/adas_v5"
+    cp = subprocess.run([sys.executable, "-m", "mcadas", "adas", "pareto", "--tables", str(tabs),
+                         "--T", "auto", "--json", "--points", str(tmp_path / "p.csv"),
+                         "--bound", "0.3", "--policy", str(tmp_path / "pol.csv")],
+                        capture_output=True, text=True, check=False)
+    assert cp.returncode == 0, cp.stderr
+    out = json.loads(cp.stdout)
+    # SPEC 7.2: T auto is the smallest T in 16..25 with Pmax > 0.001
+    T = out["T"]
+    m = mcadas.adas.build_adas_mdp(mcadas.adas.Scenario(2, 25, 15, 50),
+                                   mcadas.adas.load_tables(tabs))
+    assert mcadas.check(m, f"Pmax=? [F x=500 & t<{T}]").value > 0.001
+    assert mcadas.check(m, f"Pmax=? [F x=500 & t<{T - 1}]").value <= 0.001
+    P = np.array(out["pareto"])
+    assert out["error"] <= 1e-4
+    assert P[:, 0].min() == pytest.approx(mcadas.check(m, 'Pmin=? [F "crash"]').value, abs=1e-9)
+    cond = np.array(out["conditional"])
+    assert np.allclose(cond[:, 1], np.minimum(P[:, 1] / (1 - P[:, 0]), 1))
+    assert out["policy"]["point"][1] <= 0.3 + 1e-9
+    assert (tmp_path / "p.csv").read_text().startswith("vertex,")
+    assert "distribution" in (tmp_path / "pol.csv").read_text().splitlines()[0]
+    bad = subprocess.run([sys.executable, "-m", "mcadas", "adas", "pareto", "--T", "soon"],
+                         capture_output=True, text=True, check=False)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr

@@ -212,8 +212,11 @@ class TradeOff:
         base = self.model
         val = None if base.valuations is None else base.valuations.subset(so)
         labels = {k: v[so] for k, v in base.labels.items()}
+        rewards = {k: RewardModel(action=r.per_row(base.row_state)[work.row_of])
+                   for k, r in base.rewards.items()}
         return Mdp(m.transitions, group_starts=m.group_starts, initial_states=m.initial_states,
-                   labels=labels, valuations=val, action_labels=m.action_labels), work
+                   labels=labels, rewards=rewards, valuations=val,
+                   action_labels=m.action_labels), work
 
     def policy(self, *, vertex: int | None = None, bound: float | None = None
                ) -> RandomizedPolicy:

@@ -188,6 +188,7 @@ class WorkModel:
     state_of: np.ndarray
     memory_of: np.ndarray | None = None
     memory: dict = field(default_factory=dict)
+    row_of: np.ndarray | None = None  # model row of every work row
     layers: object = None           # acyclic plan (or False when cyclic)
     quotient: object = None         # cyclic: neutral-EC quotient
 
@@ -236,7 +237,7 @@ def build_work_model(model, objectives) -> WorkModel:
     bits = [i for i in range(k) if need_bit[i]]
     if not bits and K == 0:
         return _finish(model, objectives, _rewards_plain(model, objectives),
-                       np.zeros(k), np.arange(n), None, {})
+                       np.arange(model.n_choices), np.arange(n), None, {})
     return _product(model, objectives, bits, K)
 
 
@@ -402,17 +403,19 @@ def _product(model, objectives, bits, K):
     mdp = Mdp(PP, group_starts=np.concatenate([[0], np.cumsum(counts)]), initial_states=[0],
               labels=labels, action_labels=al)
     memory = {"counter": K, "bits": [objectives[i].name for i in bits]}
-    return _finish(mdp, objectives, (R, offset), None, ps, pm, memory, base=model)
+    return _finish(mdp, objectives, (R, offset), rows, ps, pm, memory, base=model)
 
 
-def _finish(mdp, objectives, R_off, _unused, state_of, memory_of, memory, base=None):
+def _finish(mdp, objectives, R_off, row_of, state_of, memory_of, memory, base=None):
     R, offset = R_off
     sign = np.array([o.sign for o in objectives])
     R, allowed = _finite_rows(mdp, R, sign, objectives)
     if allowed is not None:
         mdp, R, state_of, memory_of = _restrict(mdp, R, allowed, state_of, memory_of)
+        row_of = np.asarray(row_of)[mdp._mo_rows]
     return WorkModel(mdp, R, offset, sign, tuple(objectives), np.asarray(state_of),
-                     None if memory_of is None else np.asarray(memory_of), memory)
+                     None if memory_of is None else np.asarray(memory_of), memory,
+                     np.asarray(row_of))
 
 
 def _finite_rows(mdp, R, sign, objectives):
