@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from ..engine import multiobjective as mo
-from ..engine.env import DEFAULT_ENV
+from ..engine.env import DEFAULT_ENV, weakest
 from ..errors import PropertyError, UnsupportedError
 from ..results import CheckResult
 from . import ast as A
@@ -46,10 +46,20 @@ def _steps(checker, sb: A.StepBound | None, name):
     return k
 
 
+def _reward_name(reward, model):
+    """The reward structure an ``R{...}`` index names (None for the default)."""
+    if reward is None or isinstance(reward, str):
+        return reward
+    names = list(model.rewards)
+    if not 1 <= reward <= len(names):
+        raise PropertyError(f"reward structure index {reward} out of range: the model has "
+                            f"{len(names)}")
+    return names[reward - 1]
+
+
 def objectives_of(node: A.Multi, checker) -> list:
     """The engine objectives of a ``multi(...)`` node (labels and rewards resolved)."""
     from .. import engine
-    from .checker import _reward_name
 
     model = checker.model
     out = []
@@ -161,7 +171,7 @@ def check_multi(checker, node: A.Multi, text: str | None = None) -> CheckResult:
             lower = upper = None
     return CheckResult(
         property=text if text is not None else str(node), values=values, value=value,
-        lower=lower, upper=upper, accuracy=res.accuracy, method=method,
+        lower=lower, upper=upper, accuracy=weakest(res.accuracy), method=method,
         iterations=res.queries, time_s=time.perf_counter() - t0, states=n,
         initial_states=init,
         scheduler=res.scheduler if checker.want_scheduler else None, notes=notes,
