@@ -424,9 +424,11 @@ def _finite_rows(mdp, R, sign, objectives):
     from . import total_rewards
 
     init = int(mdp.initial_states[0])
-    reach = _forward(mdp, np.ones(mdp.n_choices, bool))
+    reach = None
     for i, o in enumerate(objectives):
         if sign[i] > 0 and o.kind in ("total", "reach_reward") and (R[:, i] > 0).any():
+            if reach is None:
+                reach = _forward(mdp, np.ones(mdp.n_choices, bool))
             in_pos = _positive_ec_states(mdp, R[:, i] > 0)
             if (in_pos & reach).any():
                 raise UnsupportedError(
@@ -508,44 +510,35 @@ def _restrict(mdp, R, allowed, state_of, memory_of):
 
 
 # ----------------------------------------------------------------------------- oracle
-class _AcyclicPlan:
-    """Rows sorted by the topological layer of their state, self-loops divided out."""
-
-    def __init__(self, mdp, layers):
-        A = mdp.transitions
-        rs = mdp.row_state
-        nr = graph.nnz_rows(A)
-        off = A.indices != rs[nr]
-        self.den = np.bincount(nr[off], weights=A.data[off], minlength=A.shape[0])
-        Aoff = sp.csr_matrix((A.data[off], A.indices[off], np.concatenate(
-            [[0], np.cumsum(np.bincount(nr[off], minlength=A.shape[0]))])), shape=A.shape)
-        row_layer = layers[rs]
-        self.order = np.argsort(row_layer, kind="stable")
-        edges = np.searchsorted(row_layer[self.order], np.arange(int(layers.max()) + 2))
-        self.Ap = Aoff[self.order].tocsr()
-        self.den = self.den[self.order]
-        self.rsp = rs[self.order]
-        self.blocks = []
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
-            if b <= a:
-                continue
-            owners = self.rsp[a:b]
-            starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
-            self.blocks.append((int(a), int(b), starts, owners[starts],
-                                np.diff(np.append(starts, b - a))))
-        self.gs = mdp.group_starts
-
-
 def _plan(work: WorkModel):
+    """The acyclic layer plan of the work model (the engine's :class:`LayerPlan`, shared
+    with the batched reachability pass through the model's cache), or False if cyclic."""
     if work.layers is None:
-        from .solvers import acyclic_layers
+        from .acyclic import acyclic_layers, layer_plan
         from .system import make_system
-        n = work.mdp.n_states
-        system = make_system(work.mdp, np.ones(n, bool), np.zeros(n))
-        layers = acyclic_layers(system)
-        plan = False if layers is None else _AcyclicPlan(work.mdp, layers)
+        mdp = work.mdp
+        plan = mdp.__dict__.get("_acyclic_plan")
+        if plan is None:
+            n = mdp.n_states
+            system = make_system(mdp, np.ones(n, bool), np.zeros(n))
+            layers = acyclic_layers(system)
+            plan = False if layers is None else layer_plan(system, layers)
+            object.__setattr__(mdp, "_acyclic_plan", plan)
         object.__setattr__(work, "layers", plan)
     return work.layers
+
+
+def _blocks(plan):
+    """Per layer: (a, b, first sorted row of each state, the states, rows per state)."""
+    blocks = plan.__dict__.get("_mo_blocks")
+    if blocks is None:
+        blocks = []
+        for a, b in plan.bounds:
+            owners = plan.owner[a:b]
+            starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
+            blocks.append((a, b, starts, owners[starts], np.diff(np.append(starts, b - a))))
+        object.__setattr__(plan, "_mo_blocks", blocks)
+    return blocks
 
 
 def _floor(w):
@@ -576,27 +569,28 @@ def weighted_optimum(work: WorkModel, w):
     return point, choice, float(np.dot(ws, point))
 
 
-def _acyclic_pass(plan: _AcyclicPlan, R, ws):
-    n = plan.gs.size - 1
+def _acyclic_pass(plan, R, ws):
+    """The layered backward sweep of :mod:`mcadas.engine.acyclic` for the weighted reward
+    ``R @ ws``, carrying along the k objective values of the chosen rows (so the vertex
+    comes out of the same pass).  Rows that only loop on their state pay ``rho * inf``."""
+    n = plan.m
     k = R.shape[1]
     X = np.zeros((n, k))
     x = np.zeros(n)
     choice = np.zeros(n, np.int64)
     Rp = R[plan.order]
     rho = Rp @ ws
-    for a, b, starts, states, lens in plan.blocks:
+    for a, b, starts, states, lens in _blocks(plan):
         den = plan.den[a:b]
-        Ab = plan.Ap[a:b]
+        Ab = plan.A[a:b]
         with np.errstate(divide="ignore", invalid="ignore"):
             val = (Ab @ x + rho[a:b]) / den
             V = (Ab @ X + Rp[a:b]) / den[:, None]
         dead = den <= 0
         if dead.any():
-            # a row that only loops on its state: staying forever pays rho * infinity
             r = rho[a:b][dead]
             val[dead] = np.where(r > 0, np.inf, np.where(r < 0, -np.inf, 0.0))
-            Rd = Rp[a:b][dead]
-            V[dead] = np.where(Rd > 0, np.inf, 0.0)
+            V[dead] = np.where(Rp[a:b][dead] > 0, np.inf, 0.0)
         red = np.maximum.reduceat(val, starts)
         hit = val >= np.repeat(red, lens)
         idx = np.where(hit, np.arange(b - a), b - a)
