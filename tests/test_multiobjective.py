@@ -381,3 +381,57 @@ def test_cli_adas_pareto(tmp_path, shared_dir_module):
     bad = subprocess.run([sys.executable, "-m", "mcadas", "adas", "pareto", "--T", "soon"],
                          capture_output=True, text=True, check=False)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+# ----------------------------------------------------------------------------- Storm
+STORM_QUERIES = ['multi(Pmax=? [F "goal"], Pmin=? [F "b"])',
+                 'multi(Pmax=? [F "goal"], Pmax=? [F "b"])',
+                 'multi(Pmax=? ["a" U "goal"], Pmin=? [F<=4 "b"])']
+
+
+def _dominated_distance(points, x, sign):
+    """Smallest t with sign*x - t dominated by a mixture of ``points`` (max space)."""
+    from scipy.optimize import linprog
+    Y = np.asarray(points, float) * sign
+    y = np.asarray(x, float) * sign
+    m, k = Y.shape
+    c = np.zeros(m + 1)
+    c[-1] = 1
+    res = linprog(c, A_ub=np.hstack([-Y.T, -np.ones((k, 1))]), b_ub=-y,
+                  A_eq=np.append(np.ones(m), 0)[None, :], b_eq=[1],
+                  bounds=[(0, None)] * m + [(None, None)], method="highs")
+    return float(res.x[-1])
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("query", STORM_QUERIES)
+def test_random_fronts_bracket_storm_exact(seed, query, tmp_path):
+    stormpy = pytest.importorskip("stormpy")
+    from storm_util import storm_build_drn, storm_environment
+    rm = random_model(seed, "mdp", n_range=(4, 14))
+    path = tmp_path / "m.drn"
+    path.write_text(rm.drn)
+    sm = storm_build_drn(path, exact=True)
+    prop = stormpy.parse_properties(query)[0]
+    r = mcadas.check(rm.model, query, precision=1e-4)
+    try:
+        sr = stormpy.model_checking(sm, prop, environment=storm_environment(True))
+    except RuntimeError as e:
+        # Storm refuses objectives decided in the initial state ("trivial case"); then the
+        # objective is 1 for every scheduler and our front must say so
+        assert "trivial" in str(e), e
+        init = int(rm.model.initial_states[0])
+        hit = [i for i, lab in enumerate(['"goal"', '"b"']) if lab in query
+               and rm.model.labels[lab.strip('"')][init]]
+        assert hit and all(np.allclose(r.pareto[:, i], 1.0) for i in hit)
+        return
+    storm_pts = np.array([[float(v) for v in p] for p in sr.get_under_approximation().vertices])
+    res = r.multi
+    sign = res.work.sign
+    # Storm's exact vertices are achievable: inside our outer approximation and within our
+    # error of our inner one; our vertices are achievable: inside Storm's exact set
+    for v in storm_pts:
+        assert res.contains_outer(v, tol=1e-9), (v, r.pareto)
+        assert res.inner_distance(v) <= r.error + 1e-9
+    for p in r.pareto:
+        assert _dominated_distance(storm_pts, p, sign) <= 1e-9, (p, storm_pts)
