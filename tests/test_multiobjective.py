@@ -435,3 +435,29 @@ def test_random_fronts_bracket_storm_exact(seed, query, tmp_path):
         assert res.inner_distance(v) <= r.error + 1e-9
     for p in r.pareto:
         assert _dominated_distance(storm_pts, p, sign) <= 1e-9, (p, storm_pts)
+
+
+def test_spec_7_3_numerical_query_against_lp(lane):
+    # SPEC 7.3: multi(Pmax=? [F x=400 & t<T_min], P<=0.18 [F crashed]) on the lane model
+    from mcadas.adas.tradeoff import auto_deadline
+    T = auto_deadline(lane, 400)
+    r = mcadas.check(lane, f"multi(Pmax=? [F x=400 & t<{T}], P<=0.18 [F crashed])",
+                     scheduler=True)
+    work = r.multi.work
+    exact, _ = mo.lp_optimum(work, 0, [-np.inf, -0.18])
+    assert r.value_lower - 1e-9 <= exact <= r.value_upper + 1e-9
+    assert r.value_upper - r.value_lower <= 1e-4
+    vals = mo.evaluate_objectives(work, r.scheduler)
+    assert vals[0] == pytest.approx(r.value, abs=1e-9) and vals[1] <= 0.18 + 1e-9
+
+
+def test_plot_pareto_writes_a_figure(split, tmp_path):
+    pytest.importorskip("matplotlib")
+    from mcadas.results import plot_pareto
+    r = mcadas.check(split, 'multi(Pmax=? [F "A"], Pmax=? [F "B"])')
+    out = tmp_path / "front.png"
+    ax = plot_pareto(r, out)
+    assert out.stat().st_size > 1000
+    assert ax.get_xlabel() == 'Pmax=? [F "A"]'
+    with pytest.raises(ValueError, match="two objectives"):
+        plot_pareto(np.zeros((3, 3)))
