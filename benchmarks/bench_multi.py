@@ -12,8 +12,9 @@ Models (each skipped when its source is missing):
   safety against liveness with T = 21.
 
 Both tools get the same matrix (mcadas writes it as DRN; the x/t conditions become labels).
-Times are best of ``--repeat`` runs of the query alone (no parsing or building), at precision
-1e-4 (mcadas: absolute distance between inner and outer approximation; Storm: its default
+Times are best of ``--repeat`` runs of the query alone (no parsing or building; the acyclic
+layer plan is cached on the model after the first run), plus the first run on a fresh copy
+of the model (``cold``: plan included), at precision 1e-4 (mcadas: absolute distance between inner and outer approximation; Storm: its default
 multi-objective precision).  Columns: vertices and error of mcadas's front, mcadas seconds,
 Storm seconds, mcadas/Storm, Storm's vertex count, and whether Storm's under-approximation
 vertices lie inside mcadas's outer approximation (they must: they are achievable).
@@ -89,11 +90,14 @@ def main(argv=None):
         print("stormpy not installed: Storm columns are skipped", file=sys.stderr)
 
     print(f"{'model':<32} {'query':<22} {'states':>8} {'vert':>5} {'error':>9} "
-          f"{'mcadas s':>9} {'Storm s':>9} {'ratio':>6} {'Storm vert':>10} {'Storm in outer':>14}")
+          f"{'cold s':>7} {'mcadas s':>9} {'Storm s':>9} {'ratio':>6} {'Storm vert':>10} {'Storm in outer':>14}")
     with tempfile.TemporaryDirectory() as tmp:
         for title, make, queries in cases:
             model = make()
             for name, q, sq, conds in queries:
+                fresh = model.with_()          # no cached plan
+                t_cold, _ = best_of(lambda: mcadas.check(fresh, q, precision=args.precision),
+                                    1)
                 t, r = best_of(lambda: mcadas.check(model, q, precision=args.precision),
                                args.repeat)
                 labels = dict(model.labels)
@@ -109,7 +113,7 @@ def main(argv=None):
                     nv = str(len(under))
                     inside = str(all(r.multi.contains_outer(u, tol=2e-4) for u in under))
                 print(f"{title:<32} {name:<22} {model.n_states:>8} {len(r.pareto):>5} "
-                      f"{r.error:>9.2g} {t:>9.3f} {ts:>9.3f} {t / ts:>6.2f} {nv:>10} "
+                      f"{r.error:>9.2g} {t_cold:>7.3f} {t:>9.3f} {ts:>9.3f} {t / ts:>6.2f} {nv:>10} "
                       f"{inside:>14}", flush=True)
 
 
