@@ -492,14 +492,27 @@ def test_spot_check_box_plots_against_reference(spot_rows):
             assert a == pytest.approx(float(r[f"adas_v5_Pmax_end_t<{T}_repo"]), abs=1e-6)
 
 
-def test_dataframe_only_with_pandas(serial_rows):
-    from mcadas.adas.sweep import to_dataframe
+def test_dataframe_with_pandas_and_a_clear_error_without(serial_rows, monkeypatch):
+    from mcadas.adas.sweep import SweepResults, to_dataframe
+    from mcadas.errors import MissingDependencyError
 
-    try:
-        import pandas  # noqa: F401
-    except ImportError:
-        with pytest.raises(SweepError, match="needs pandas"):
-            to_dataframe(serial_rows)
-    else:
-        df = to_dataframe(serial_rows)
-        assert list(df.columns) == list(COLUMNS) and len(df) == len(serial_rows)
+    pytest.importorskip("pandas", reason="pandas is in the test extra")
+    assert isinstance(serial_rows, SweepResults)
+    df = serial_rows.to_pandas()
+    assert list(df.columns) == list(COLUMNS) and len(df) == len(serial_rows)
+    assert df["value"].tolist() == [r["value"] for r in serial_rows]
+    assert to_dataframe(serial_rows).equals(df)
+    monkeypatch.setitem(sys.modules, "pandas", None)      # as if pandas were not installed
+    with pytest.raises(MissingDependencyError, match="pip install pandas"):
+        serial_rows.to_pandas()
+
+
+def test_sweep_results_display(serial_rows):
+    n = 3 * ROWS_PER_SCENARIO
+    assert repr(serial_rows) == f"SweepResults({n} rows, 3 scenario(s), 0 failed)"
+    html = serial_rows._repr_html_()
+    assert html.count("<tr>") == 1 + 12 + 1 and f"{n - 12} more row(s)" in html
+    assert serial_rows.to_array().shape == (n,)
+    failed = run_sweep([(1, 30, 20, 9999)], tables=TINY, workers=1, properties="safety",
+                       systems="human")
+    assert len(failed.failed) == 1 and "1 failed" in repr(failed)

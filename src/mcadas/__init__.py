@@ -3,16 +3,17 @@ driver assistance systems built on an ACT-R model of the human driver."""
 
 __version__ = "0.1.0"
 
-from .errors import (FormatError, McadasError, ModelError, NotConvergedError, NumericalError,
-                     PropertyError, PropertySyntaxError, UnknownNameError, UnsupportedError,
-                     UserError)
+from .errors import (FormatError, McadasError, MissingDependencyError, ModelError,
+                     NotConvergedError, NumericalError, PropertyError, PropertySyntaxError,
+                     UnknownNameError, UnsupportedError, UserError)
 from .models import Dtmc, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
 from .engine import SolverEnv
 from .results import CheckResult
 from .api import check, check_all, check_many, example_path, load_model
 
 __all__ = ["CheckResult", "SolverEnv", "check", "check_all", "check_many", "example_path", "load_model",
-           "Dtmc", "FormatError", "Mdp", "McadasError", "ModelBuilder", "ModelError",
+           "Dtmc", "FormatError", "Mdp", "McadasError", "MissingDependencyError", "ModelBuilder",
+           "ModelError",
            "NotConvergedError", "NumericalError", "PropertyError", "PropertySyntaxError",
            "RewardModel", "Scheduler", "StepScheduler", "UnknownNameError", "UnsupportedError",
            "UserError", "Valuations", "__version__"]

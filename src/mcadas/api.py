@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -55,7 +56,8 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
     env : SolverEnv, optional
         Solver settings; ``method``/``precision``/``relative`` override single fields.
     scheduler : bool
-        Also return an optimal scheduler (MDPs) in ``result.scheduler``.
+        Also return an optimal scheduler (MDPs) in ``result.scheduler``.  A DTMC has no
+        choices to make: its result keeps ``scheduler=None`` and says so in ``result.notes``.
 
     Returns
     -------
@@ -66,8 +68,20 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
     text = str(node)
     if constants:
         node = A.substitute(node, constants)
-    return Checker(model, constants=constants, env=_env(env, method, precision, relative),
-                   scheduler=scheduler).check(node, text)
+    r = Checker(model, constants=constants, env=_env(env, method, precision, relative),
+                scheduler=scheduler).check(node, text)
+    return _dtmc_scheduler_note(model, r) if scheduler else r
+
+
+#: the note a result gets when a scheduler is asked for on a DTMC
+DTMC_SCHEDULER_NOTE = ("scheduler=True on a DTMC: a DTMC makes no choices (its one scheduler "
+                       "is trivial), so result.scheduler is None")
+
+
+def _dtmc_scheduler_note(model, r):
+    if model.is_mdp or not isinstance(r, CheckResult):
+        return r
+    return dataclasses.replace(r, notes=tuple(r.notes) + (DTMC_SCHEDULER_NOTE,))
 
 
 def check_many(model_or_path, properties, *, constants: dict | None = None,
@@ -88,7 +102,8 @@ def check_many(model_or_path, properties, *, constants: dict | None = None,
         nodes = [A.substitute(n, constants) for n in nodes]
     checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),
                       scheduler=scheduler)
-    return checker.check_many(nodes, texts, errors=errors)
+    out = checker.check_many(nodes, texts, errors=errors)
+    return [_dtmc_scheduler_note(model, r) for r in out] if scheduler else out
 
 
 def check_all(model_or_path, properties, *, constants: dict | None = None, **kw

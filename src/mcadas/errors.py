@@ -87,3 +87,12 @@ class NotConvergedError(NumericalError):
         super().__init__(message)
         self.iterations = iterations
         self.residual = residual
+
+
+class MissingDependencyError(UserError, ImportError):
+    """An optional package (pandas, matplotlib, dask) that a feature needs is not installed.
+    The message names the ``pip install`` command."""
+
+    def __init__(self, message: str, *, package: str):
+        super().__init__(message)
+        self.package = package

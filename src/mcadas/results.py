@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._display import MAX_ITEMS, clip, html_table
+
 
 @dataclass(frozen=True, eq=False)
 class CheckResult:
@@ -116,7 +118,28 @@ class CheckResult:
                 **({"error": float(self.error)} if self.error is not None else {})}
 
     def __repr__(self):
-        return f"CheckResult({self.property!r}: {self.summary()})"
+        notes = f"; {len(self.notes)} note(s), see .notes" if self.notes else ""
+        return f"CheckResult({clip(self.property)!r}: {self.summary()}{notes})"
+
+    def _repr_html_(self) -> str:
+        """A small table for notebooks: the value at the initial state(s), its bounds,
+        accuracy, method, cost, the scheduler (summarised) and the notes.  The per-state
+        arrays are not shown (``result.values`` has them)."""
+        rows: list[list] = [["value", _fmt(self.value)]]
+        lo, up = self.value_lower, self.value_upper
+        if lo is not None and not self.is_boolean:
+            rows.append(["bounds", f"[{_fmt(lo)}, {_fmt(up)}]"])
+        n_init = 0 if self.initial_states is None else len(self.initial_states)
+        rows += [["accuracy", self.accuracy], ["method", self.method],
+                 ["iterations", int(self.iterations)], ["time", f"{self.time_s:.3g} s"],
+                 ["states", f"{int(self.states)} ({n_init} initial)"]]
+        if self.scheduler is not None:
+            rows.append(["scheduler", repr(self.scheduler)])
+        for n in self.notes[:MAX_ITEMS]:
+            rows.append(["note", n])
+        if len(self.notes) > MAX_ITEMS:
+            rows.append(["note", f"\u2026 {len(self.notes) - MAX_ITEMS} more"])
+        return html_table(rows, caption=self.property, max_rows=len(rows))
 
 
 def plot_pareto(result, path=None, *, ax=None, labels=None, title=None, dpi: int = 120):

@@ -44,6 +44,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import spsolve
 
+from .._display import MAX_ITEMS, MAX_ROWS, clip, html_table, pandas_or_error, short_list
 from ..engine import bottom_sccs
 from ..errors import UserError
 from ..models.scheduler import Scheduler
@@ -252,7 +253,9 @@ class Policy:
         run) and ``alternatives`` (``label=value`` of every choice, ``;``-separated, in choice
         order; the value of a choice is its one-step look-ahead value).
         """
-        ds = self.decision_states()
+        return self._table(self.decision_states())
+
+    def _table(self, ds: np.ndarray) -> dict[str, np.ndarray]:
         cols: dict[str, np.ndarray] = {"state": ds}
         val = self.model.valuations
         if val is not None:
@@ -295,9 +298,33 @@ class Policy:
             _write_atomic(Path(path), text)
         return text
 
+    def to_pandas(self):
+        """:meth:`table` as a pandas DataFrame (one row per reachable decision state).
+
+        pandas is optional (not a dependency of mcadas); without it this raises
+        :class:`~mcadas.errors.MissingDependencyError` naming ``pip install pandas``.
+        """
+        pd = pandas_or_error("Policy.to_pandas()")
+        return pd.DataFrame(self.table())
+
     def __repr__(self) -> str:
-        return (f"Policy({self.property!r}: {self.decision_states().size} reachable decision "
-                f"states of {int(self.decision_mask.sum())})")
+        return (f"Policy({clip(self.property)!r}: {self.decision_states().size} reachable "
+                f"decision states of {int(self.decision_mask.sum())})")
+
+    def _repr_html_(self) -> str:
+        """The first rows of :meth:`table` and the expected use of each action (notebooks);
+        bounded in size whatever the model's size."""
+        ds = self.decision_states()
+        cols = self._table(ds[:MAX_ROWS])
+        keys = list(cols)
+        rows = [[_plain(cols[k][i]) for k in keys] for i in range(len(cols["state"]))]
+        usage = self.usage()
+        uses = short_list([f"{u['action']} {u['expected_uses']:.4g}" for u in usage[:MAX_ITEMS]],
+                          total=len(usage))
+        caption = (f"Policy for {clip(self.property, 60)}: {ds.size} reachable decision states "
+                   f"of {int(self.decision_mask.sum())}; expected uses per run: "
+                   f"{uses or 'none'}")
+        return html_table(rows, header=keys, total=ds.size, caption=caption)
 
 
 def _bottom_states(P: sp.csr_matrix) -> np.ndarray:

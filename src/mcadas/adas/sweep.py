@@ -38,12 +38,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .._display import MAX_ROWS, html_table, pandas_or_error
 from ..errors import UserError
 
 __all__ = ["COLUMNS", "SYSTEMS", "DEFAULT_T", "SweepError", "parse_axis", "parse_drivers",
            "grid_scenarios", "sample_scenarios", "read_scenarios", "default_properties",
            "resolve_properties", "classify_property", "run_sweep", "read_results", "to_array",
-           "to_dataframe"]
+           "to_dataframe", "SweepResults"]
 
 #: columns of the sweep CSV, in order
 COLUMNS = ("driver", "v0", "v1", "x1", "system", "property", "value", "lower", "upper",
@@ -613,8 +614,8 @@ def _read_raw(path: Path) -> tuple[list[dict], bool]:
 def read_results(path, *, as_: str = "rows"):
     """Read a sweep CSV back (a truncated last line is ignored).
 
-    ``as_`` is ``"rows"`` (list of dicts), ``"array"`` (structured numpy array) or
-    ``"dataframe"`` (pandas, if installed).
+    ``as_`` is ``"rows"`` (a :class:`SweepResults`, a list of dicts), ``"array"``
+    (structured numpy array) or ``"dataframe"`` (pandas, if installed).
     """
     rows, _ = _read_raw(Path(path))
     return _convert(rows, as_)
@@ -640,18 +641,51 @@ def to_array(rows: Sequence[dict]) -> np.ndarray:
 
 
 def to_dataframe(rows: Sequence[dict]):
-    """The rows as a pandas DataFrame (pandas must be installed; it is not a dependency)."""
-    try:
-        import pandas as pd
-    except ImportError:
-        raise SweepError("as_='dataframe' needs pandas, which is not installed; use "
-                         "as_='rows' or as_='array'") from None
+    """The rows as a pandas DataFrame (pandas must be installed; it is not a dependency:
+    without it this raises :class:`~mcadas.errors.MissingDependencyError`, an ImportError)."""
+    pd = pandas_or_error("a sweep as a DataFrame (to_pandas(), as_='dataframe')")
     return pd.DataFrame(list(rows), columns=list(COLUMNS))
+
+
+class SweepResults(list):
+    """The rows of a sweep (a ``list`` of dicts, one per scenario, system and property) with
+    conversions and a short display: :meth:`to_pandas`, :meth:`to_array`, a one-line repr and
+    a bounded HTML table in notebooks."""
+
+    __slots__ = ()
+
+    def to_pandas(self):
+        """The rows as a pandas DataFrame with the CSV's columns (pandas is optional)."""
+        return to_dataframe(self)
+
+    def to_array(self) -> np.ndarray:
+        """The rows as a structured numpy array (see :func:`to_array`)."""
+        return to_array(self)
+
+    @property
+    def failed(self) -> list[dict]:
+        """The rows whose ``error`` column is set."""
+        return [r for r in self if r.get("error")]
+
+    def _counts(self) -> str:
+        scen = len({_key(r) for r in self})
+        return f"{len(self)} rows, {scen} scenario(s), {len(self.failed)} failed"
+
+    def __repr__(self) -> str:
+        return f"SweepResults({self._counts()})"
+
+    def _repr_html_(self) -> str:
+        keys = ["driver", "v0", "v1", "x1", "system", "property", "value", "lower", "upper",
+                "accuracy", "error"]
+        rows = [[r.get(k) if r.get(k) is not None else "" for k in keys]
+                for r in self[:MAX_ROWS]]
+        return html_table(rows, header=keys, total=len(self),
+                          caption=f"Sweep: {self._counts()}")
 
 
 def _convert(rows, as_):
     if as_ in ("rows", "records", None):
-        return rows
+        return SweepResults(rows)
     if as_ == "array":
         return to_array(rows)
     if as_ in ("dataframe", "pandas"):
@@ -764,7 +798,8 @@ def run_sweep(scenarios: Iterable, *, systems: Sequence[str] | str = "both", pro
 
     Returns
     -------
-    list of dict (or a structured array / DataFrame), in the order of ``scenarios``.
+    SweepResults (a list of dicts with to_pandas(); or a structured array / DataFrame), in
+    the order of ``scenarios``.
     """
     from ..progress import Progress
 

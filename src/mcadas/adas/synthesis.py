@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._display import html_table
 from ..errors import UnsupportedError
 from ..pctl import ast as A
 from ..pctl.parser import parse_property
@@ -107,6 +108,14 @@ class VerifyResult:
     def __repr__(self) -> str:
         return (f"VerifyResult({self.scenario}, {self.property!r}: {self.result.summary()}, "
                 f"{self.states} states)")
+
+    def _repr_html_(self) -> str:
+        return html_table([["scenario", str(self.scenario)], ["property", self.property],
+                           ["value", self.result.summary()],
+                           ["human DTMC",
+                            f"{self.states} states, {self.transitions} transitions"],
+                           ["time", f"build {self.build_s:.3g} s, solve {self.solve_s:.3g} s"],
+                           ["tables", self.tables or "-"]], caption="VerifyResult")
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +209,15 @@ class SynthesisResult:
         hv = "-" if self.human_value is None else f"{self.human_value:.10g}"
         return (f"SynthesisResult({self.scenario}, {self.property!r}: {self.result.summary()}; "
                 f"human {hv}; {self.states} states, {self.choices} choices)")
+
+    def _repr_html_(self) -> str:
+        hv = "-" if self.human_result is None else self.human_result.summary()
+        return html_table([["scenario", str(self.scenario)], ["property", self.property],
+                           ["with ADAS", self.result.summary()], ["human alone", hv],
+                           ["ADAS MDP", (f"{self.states} states, {self.choices} choices, "
+                                         f"{self.transitions} transitions")],
+                           ["policy", repr(self.policy)],
+                           ["time", f"{self.time_s:.3g} s"]], caption="SynthesisResult")
 
 
 def _num(v):

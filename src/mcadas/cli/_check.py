@@ -82,7 +82,7 @@ def cmd_check(args) -> int:
             node = parse_property(prop, source=f"property {label!r}") if isinstance(prop, str) \
                 else prop
             r = api.check(model, node, constants=values if values is not None else consts,
-                          env=env, scheduler=bool(args.scheduler))
+                          env=env, scheduler=bool(args.scheduler) and model.is_mdp)
             if isinstance(prop, str):  # report the property as the user wrote it
                 r = dataclasses.replace(r, property=label)
         except (UserError, NumericalError) as e:

@@ -14,6 +14,7 @@ from typing import Mapping
 import numpy as np
 import scipy.sparse as sp
 
+from .._display import MAX_ITEMS, html_table, short_list
 from ..errors import ModelError
 
 DEFAULT_ROW_TOLERANCE = 1e-6
@@ -314,8 +315,29 @@ class Model:
     def __repr__(self) -> str:
         extra = f", {self.n_choices} choices" if self.is_mdp else ""
         return (f"{type(self).__name__}({self.n_states} states{extra}, "
-                f"{self.n_transitions} transitions, labels={sorted(self.labels)}, "
-                f"rewards={sorted(self.rewards)})")
+                f"{self.n_transitions} transitions, "
+                f"labels: {short_list(sorted(self.labels)) or 'none'}; "
+                f"rewards: {short_list(sorted(self.rewards)) or 'none'})")
+
+    def _repr_html_(self) -> str:
+        """A small table for notebooks (sizes, initial states, labels with their state counts,
+        rewards, variables); bounded in size whatever the model's size."""
+        n_init = len(self.initial_states)
+        rows: list[list] = [["states", self.n_states]]
+        if self.is_mdp:
+            rows.append(["choices", self.n_choices])
+        rows += [["transitions", self.n_transitions],
+                 ["initial states", short_list(self.initial_states[:MAX_ITEMS].tolist(),
+                                               total=n_init)]]
+        names = sorted(self.labels)
+        lab = [f"{k} ({int(np.count_nonzero(self.labels[k]))})" for k in names[:MAX_ITEMS]]
+        rows.append(["labels (states)", short_list(lab, total=len(names)) or "none"])
+        rows.append(["rewards", short_list(sorted(self.rewards)) or "none"])
+        if self.valuations is not None and len(self.valuations):
+            rows.append(["variables", short_list(self.valuations.names)])
+        if self.n_fixed_deadlocks:
+            rows.append(["fixed deadlocks", self.n_fixed_deadlocks])
+        return html_table(rows, caption=type(self).__name__)
 
     # ----------------------------------------------------------------- derived views
     def with_(self, **changes) -> "Model":

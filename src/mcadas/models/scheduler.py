@@ -6,8 +6,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._display import MAX_ITEMS, MAX_ROWS, html_table, short_list
 
-@dataclass(frozen=True)
+
+def _choice_counts(choices: np.ndarray) -> str:
+    """``0: 11, 1: 2`` = choice 0 in 11 states, choice 1 in 2 (at most MAX_ITEMS choices)."""
+    if choices.size == 0:
+        return "no states"
+    counts = np.bincount(np.asarray(choices, np.int64))
+    used = np.flatnonzero(counts)
+    return short_list([f"{int(c)}: {int(counts[c])}" for c in used[:MAX_ITEMS]],
+                      total=used.size)
+
+
+@dataclass(frozen=True, repr=False)
 class Scheduler:
     """A memoryless deterministic scheduler: ``choices[s]`` is the local choice index of state
     s, so the row played is ``group_starts[s] + choices[s]``.  Completed on every state."""
@@ -23,8 +35,18 @@ class Scheduler:
     def to_json(self) -> dict:
         return {"kind": "memoryless", "choices": self.choices.tolist()}
 
+    def __repr__(self) -> str:
+        return (f"Scheduler(memoryless, {self.choices.size} states; states per choice "
+                f"{_choice_counts(self.choices)})")
 
-@dataclass(frozen=True)
+    def _repr_html_(self) -> str:
+        rows = [[s, int(c)] for s, c in enumerate(self.choices[:MAX_ROWS].tolist())]
+        return html_table(rows, header=["state", "choice"], total=self.choices.size,
+                          caption=f"Scheduler (memoryless, {self.choices.size} states; "
+                                  f"states per choice {_choice_counts(self.choices)})")
+
+
+@dataclass(frozen=True, repr=False)
 class StepScheduler:
     """A step-dependent deterministic scheduler for bounded properties (``F<=k`` ...).
 
@@ -72,6 +94,22 @@ class StepScheduler:
             if len(states):
                 last = j
         return last
+
+    def __repr__(self) -> str:
+        changed = sum(len(st) for st, _ in self.changes)
+        return (f"StepScheduler(bound {self.bound}, {self.first.size} states; {changed} "
+                f"choice change(s) over the steps, stationary from step "
+                f"{self.stationary_from})")
+
+    def _repr_html_(self) -> str:
+        rows: list[list] = [[0, "first decision: states per choice "
+                             + _choice_counts(self.first)]]
+        for j, (st, ch) in enumerate(self.changes[:MAX_ROWS - 1], start=1):
+            pairs = [f"{s}\u2192{c}" for s, c in zip(st[:MAX_ITEMS].tolist(),
+                                                      ch[:MAX_ITEMS].tolist())]
+            rows.append([j, short_list(pairs, total=len(st)) if len(st) else "no change"])
+        return html_table(rows, header=["steps taken", "state\u2192choice changes"],
+                          total=1 + len(self.changes), caption=repr(self))
 
     def to_json(self) -> dict:
         return {"kind": "step-dependent", "bound": self.bound, "first": self.first.tolist(),
