@@ -39,12 +39,17 @@ def _imports(path: Path, module: str, top_level_only: bool = False):
 
 
 ALLOWED = {
-    # layer prefix: mcadas modules it may import
-    "mcadas.models": {"mcadas.models", "mcadas.errors"},
+    # layer prefix: mcadas modules it may import (mcadas._display: the standard-library
+    # helpers of the notebook displays, usable by every layer)
+    "mcadas.models": {"mcadas.models", "mcadas.errors", "mcadas._display"},
     "mcadas.engine": {"mcadas.engine", "mcadas.models", "mcadas.errors"},
     "mcadas.pctl": {"mcadas.pctl", "mcadas.engine", "mcadas.models", "mcadas.errors",
                     "mcadas.results"},
-    "mcadas.results": {"mcadas.results"},
+    "mcadas.results": {"mcadas.results", "mcadas._display"},
+    "mcadas._display": {"mcadas.errors"},
+    # assertions for users' test suites: the facade and the language, never the domain
+    "mcadas.testing": {"mcadas.testing", "mcadas.api", "mcadas.pctl", "mcadas.results",
+                       "mcadas.models", "mcadas.errors"},
     "mcadas.errors": set(),
     "mcadas.progress": set(),
 }
@@ -87,11 +92,17 @@ def test_optional_packages_are_imported_lazily(module, path):
         f"{module} imports an optional package at module level"
 
 
+#: the pytest plugin is imported only by pytest (entry point pytest11), so it may import it
+PYTEST_PLUGIN = "mcadas.testing.plugin"
+
+
 def test_runtime_dependencies_are_the_four():
     third_party = set()
     for m, p in _modules():
         for i in _imports(p, m):
             root = i.split(".")[0]
+            if root == "pytest" and m == PYTEST_PLUGIN:
+                continue
             third_party.add(root)
     import sys
     stdlib = set(sys.stdlib_module_names)

@@ -10,6 +10,10 @@ Conventions (new pages are picked up automatically):
 * Fence info words change that: ```` ```console expect-fail ```` (every command must exit
   with status 2, a user error), ```` ```python no-run ```` / ```` ```console no-run ```` (shown,
   not executed).  Blocks in other languages (``text``, ``bash`` ...) are not executed.
+* ```` ```python test-file NAME.py ```` blocks are test files: each is written to a temporary
+  directory as ``NAME.py`` and run by pytest in a subprocess (with mcadas's pytest plugin),
+  which must pass; with ``expect-fail`` it must fail, and every line of the ``text`` block
+  that follows it must appear in pytest's output as shown.
 """
 
 from __future__ import annotations
@@ -17,6 +21,9 @@ from __future__ import annotations
 import os
 import re
 import shlex
+import subprocess
+import sys
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -49,7 +56,7 @@ def test_page(page, tmp_path, capsys, monkeypatch):
     ns: dict = {"__name__": f"docs_{page.stem}"}
     ran = 0
     for lang, opts, code, line in blocks(page):
-        if "no-run" in opts:
+        if "no-run" in opts or "test-file" in opts:
             continue
         where = f"{page.name}:{line}"
         if lang == "python":
@@ -73,3 +80,52 @@ def test_page(page, tmp_path, capsys, monkeypatch):
     assert os.getcwd() == str(tmp_path)
     if not ran:
         pytest.skip(f"{page.name} has no executable blocks")
+
+
+def _test_files():
+    """(page, file name, code, expect_fail, shown E lines, line) of every test-file block."""
+    out = []
+    for page in PAGES:
+        bl = list(blocks(page))
+        for i, (lang, opts, code, line) in enumerate(bl):
+            if lang != "python" or "test-file" not in opts:
+                continue
+            names = [o for o in opts if o.endswith(".py")]
+            assert len(names) == 1, f"{page.name}:{line}: test-file needs one NAME.py"
+            shown = []
+            if "expect-fail" in opts and i + 1 < len(bl) and bl[i + 1][0] == "text":
+                shown = [ln.rstrip() for ln in bl[i + 1][2].splitlines() if ln.strip()]
+            out.append(pytest.param(page, names[0], code, "expect-fail" in opts, shown, line,
+                                    id=f"{page.name}:{names[0]}"))
+    return out
+
+
+def _plugin_args(env: dict) -> list[str]:
+    """Use the installed pytest11 entry point when there is one; else load the plugin by
+    module name with autoloading off (an editable install from before the entry point)."""
+    if any(ep.name == "mcadas" for ep in metadata.entry_points(group="pytest11")):
+        return []
+    env["PYTEST_DISABLE_PLUGIN_AUTOLOAD"] = "1"
+    return ["-p", "mcadas.testing.plugin"]
+
+
+@pytest.mark.parametrize("page,name,code,expect_fail,shown,line", _test_files())
+def test_example_test_file(page, name, code, expect_fail, shown, line, tmp_path):
+    (tmp_path / name).write_text(code)
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    env.pop("PYTEST_ADDOPTS", None)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rf",
+           *_plugin_args(env), name]
+    run = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=300)
+    out = run.stdout + run.stderr
+    want = 1 if expect_fail else 0
+    assert run.returncode == want, f"{page.name}:{line}: pytest exited {run.returncode}, " \
+                                   f"expected {want}\n{out}"
+    lines = [ln.rstrip() for ln in out.splitlines()]
+    missing = [ln for ln in shown if ln not in lines]
+    assert not missing, f"{page.name}:{line}: lines shown on the page but not printed: " \
+                        f"{missing}\n{out}"
+    if expect_fail:
+        assert shown, f"{page.name}:{line}: an expect-fail test file needs its output shown"
