@@ -225,6 +225,20 @@ def test_synthesis_and_verify_results_have_html():
     v = verify(scen, tables)
     hv = v._repr_html_()
     assert "<b>VerifyResult</b>" in hv and v.result.summary() in hv
+    # Case Study 1's result and its sampled runs: one line each, no arrays
+    from mcadas.adas.simulate import sample_runs
+    from mcadas.adas.synthesis import PUBLISHED, CaseStudy
+
+    h = sample_runs(res.human_model, 30, seed=1)
+    a = sample_runs(res.model, 20, policy=res.policy, seed=2)
+    assert re.fullmatch(rf"Runs\(30 runs of at most \d+ steps, 0 truncated, on a "
+                        rf"{res.human_model.n_states}-state chain\)", repr(h)), repr(h)
+    cs = CaseStudy(res, h, a, PUBLISHED)
+    assert repr(cs) == (f"CaseStudy({scen}: crash probability human {res.human_value:.10g}, "
+                        f"with ADAS {res.value:.10g}; 30 + 20 sampled runs)")
+    html = cs._repr_html_()
+    assert "human 0.489, adas 0.242" in html
+    assert f"30, crash rate {float(h.crashed.mean()):.0%}" in html
 
 
 def test_sparse_transitions_are_not_printed():

@@ -140,6 +140,12 @@ def test_mdp_bound_is_universal_and_the_witness_names_actions():
     step0 = [ln for ln in text.splitlines() if ln.lstrip().startswith("0 ")][0]
     assert step0.split()[:3] == ["0", "0", "risky"]
     assert_property(m, "Pmin<=0 [F crash]")                     # the safe scheduler
+    with pytest.raises(PropertyAssertionError) as e:            # Pmin <= p: no single path
+        assert_property(m, "Pmin<0 [F crash]")
+    assert e.value.witness is None and "value:     0 " in str(e.value)
+    with pytest.raises(PropertyAssertionError) as e:            # Pmin(G !crash) = 1/4
+        assert_property(m, 'P>=0.5 [G !crash]')
+    assert e.value.witness.states.tolist() == [0, 3]
     assert_property(m, "P<=0.75 [F crash]")
     with pytest.raises(PropertyAssertionError) as e:
         assert_property(m, "P>=0.1 [F crash]")                  # compares Pmin = 0
@@ -234,6 +240,8 @@ def test_default_tolerance_is_pytest_approx():
         assert_value(m, 'P=? [F "goal"]', 0.5 * (1 + 0.9e-6), abs=1e-9)
     with pytest.raises(TypeError, match="assert_property"):
         assert_value(DIE, 'P<=0.2 [F "six"]', 1)
+    with pytest.raises(mcadas.UnsupportedError, match="not a filter"):
+        assert_value(DIE, 'filter(max, P=? [F "six"])', 1)
 
 
 # ----------------------------------------------------------------------------- witness

@@ -82,6 +82,12 @@ class Runs:
     def n_runs(self) -> int:
         return self.states.shape[0]
 
+    def __repr__(self) -> str:
+        steps = int(self.lengths.max()) if self.lengths.size else 0
+        return (f"Runs({self.n_runs} runs of at most {steps} steps, "
+                f"{int(self.truncated.sum())} truncated, on a {self.model.n_states}-state "
+                f"chain)")
+
     @property
     def final_states(self) -> np.ndarray:
         return self.states[np.arange(self.n_runs), self.lengths]

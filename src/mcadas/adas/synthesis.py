@@ -357,6 +357,22 @@ class CaseStudy:
     def adas_value(self) -> float:
         return self.synthesis.value
 
+    def __repr__(self) -> str:
+        return (f"CaseStudy({self.scenario}: crash probability human "
+                f"{self.human_value:.10g}, with ADAS {self.adas_value:.10g}; "
+                f"{self.human_runs.n_runs} + {self.adas_runs.n_runs} sampled runs)")
+
+    def _repr_html_(self) -> str:
+        rows = [["scenario", str(self.scenario)],
+                ["human alone", self.synthesis.human_result.summary()],
+                ["with the ADAS", self.synthesis.result.summary()],
+                ["published", ", ".join(f"{k} {v}" for k, v in self.published.items())],
+                ["sampled runs (human)", f"{self.human_runs.n_runs}, crash rate "
+                                         f"{float(self.human_runs.crashed.mean()):.0%}"],
+                ["sampled runs (ADAS)", f"{self.adas_runs.n_runs}, crash rate "
+                                        f"{float(self.adas_runs.crashed.mean()):.0%}"]]
+        return html_table(rows, caption="Case Study 1")
+
     def example_runs(self) -> list[tuple[str, dict]]:
         """``(caption, trajectory)`` of a crashing human run and a crash-free assisted run, as
         in the paper's Fig. 4 (chosen among the samples; each caption says how typical it is)."""

@@ -42,6 +42,7 @@ from pathlib import Path as _FsPath
 import numpy as np
 
 from .. import api
+from ..errors import UnsupportedError
 from ..pctl import ast as A
 from ..pctl.expr import evaluate_constant
 from ..pctl.parser import parse_property
@@ -240,7 +241,7 @@ def assert_property(model, prop, *, constants: dict | None = None, witness: bool
         lines.append(f"  note: {n}")
     path = None
     if violated and witness:
-        path, what = _witness(m, sub, init, sure_false, lo, constants)
+        path, what = _witness(m, sub, opt, init, sure_false, lo, up, constants)
         if path is not None:
             lines += _path_lines(m, path, what)
     raise PropertyAssertionError("\n".join(lines), property=text, result=r, threshold=t,
@@ -281,14 +282,17 @@ def _reach_sets(m, sub, constants):
     return allowed, target, steps, what
 
 
-def _witness(m, sub, init, sure_false, lo, constants):
+def _witness(m, sub, opt, init, sure_false, lo, up, constants):
+    upper = sub.bound.op in ("<", "<=")
+    if m.is_mdp and opt != ("max" if upper else "min"):
+        # Pmin > p (or Pmax(G phi) < p) holds for every scheduler: one path proves nothing
+        return None, ""
     sets = _reach_sets(m, sub, constants)
     if sets is None:
         return None, ""
     allowed, target, steps, what = sets
     bad = np.flatnonzero(sure_false)
-    worst = int(init[bad[np.argmax(lo[bad])]]) if sub.bound.op in ("<", "<=") else \
-        int(init[bad[0]])
+    worst = int(init[bad[np.argmax(lo[bad])]] if upper else init[bad[np.argmin(up[bad])]])
     path = most_probable_path(m, worst, target, allowed=allowed, max_steps=steps)
     return path, what
 
@@ -389,16 +393,15 @@ def assert_value(model, prop, expected, *, abs: float | None = None, rel: float 
     __tracebackhide__ = True
     m = _load(model)
     node, sub, text = _parse(prop, constants)
+    if isinstance(sub, A.Filter):
+        raise UnsupportedError(f"assert_value takes a query such as Pmin=? [F crash], not a "
+                               f"filter(...): its bounds are per state ({text!r})")
     r = api.check(m, sub, constants=constants, **options)
-    if r.is_boolean or isinstance(r.value, (dict, list)):
+    if r.is_boolean or not isinstance(r.value, (int, float, tuple)):
         raise TypeError(f"assert_value needs a numeric query such as Pmin=? [F crash]; "
                         f"{text!r} is not one (use assert_property for a bounded property)")
     expected = float(expected)
-    if r.lower is not None and not isinstance(r.value, (int, float, tuple)):
-        raise TypeError(f"assert_value needs a numeric query; {text!r} gives {r.value!r}")
     lo, up = r.value_lower, r.value_upper
-    if lo is None or up is None:               # a filter's single number
-        lo = up = float(r.value)
     if rel is None and abs is not None:
         tol = float(abs)
     else:
