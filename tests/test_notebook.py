@@ -92,6 +92,18 @@ def test_check_result_html_has_value_bounds_and_no_arrays():
     assert repr(r).startswith("CheckResult('P=? [F \"six\"]': 0.1666666667")
 
 
+def test_filter_results_print_briefly():
+    die = mcadas.load_model(mcadas.example_path("die"))
+    # P(F six) is 1 in state 12 only (six), 0 in the other done states, 1/6 at 0 ...
+    r = mcadas.check(die, 'filter(argmax, P=? [F "six"])')
+    assert r.value == [12]
+    assert repr(r).startswith("CheckResult('filter(argmax, P=? [F \"six\"])': states 12 (")
+    r = mcadas.check(die, 'filter(print, P=? [F "six"])')       # 13 states
+    assert "(+5 more)}" in repr(r) and "{0: 0.1666666667, 1: " in repr(r)
+    assert "(+5 more)}" in r._repr_html_()
+    assert len(repr(r)) < 300
+
+
 def test_scheduler_on_a_dtmc_is_none_with_a_note():
     die = mcadas.load_model(mcadas.example_path("die"))
     r = mcadas.check(die, 'P=? [F "six"]', scheduler=True)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._display import MAX_ITEMS, clip, html_table
+from ._display import MAX_ITEMS, clip, html_table, short_list
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,7 +102,8 @@ class CheckResult:
         v = _fmt(self.value)
         extra = ""
         lo, up = self.value_lower, self.value_upper
-        if self.accuracy == "bounded" and lo is not None and not self.is_boolean:
+        if (self.accuracy == "bounded" and lo is not None and not self.is_boolean
+                and not isinstance(self.value, (list, dict))):
             extra = f" in [{_fmt(lo)}, {_fmt(up)}]"
         return f"{v}{extra} ({self.accuracy}, {self.method}, {self.time_s:.3g} s)"
 
@@ -127,7 +128,7 @@ class CheckResult:
         arrays are not shown (``result.values`` has them)."""
         rows: list[list] = [["value", _fmt(self.value)]]
         lo, up = self.value_lower, self.value_upper
-        if lo is not None and not self.is_boolean:
+        if lo is not None and not self.is_boolean and not isinstance(self.value, (list, dict)):
             rows.append(["bounds", f"[{_fmt(lo)}, {_fmt(up)}]"])
         n_init = 0 if self.initial_states is None else len(self.initial_states)
         rows += [["accuracy", self.accuracy], ["method", self.method],
@@ -193,6 +194,11 @@ def _objective_names(result):
 def _fmt(v) -> str:
     if isinstance(v, tuple):
         return f"[{_fmt(v[0])}, {_fmt(v[1])}]"
+    if isinstance(v, list):            # filter(argmin/argmax, ...): the states
+        return f"states {short_list(v[:MAX_ITEMS], total=len(v))}"
+    if isinstance(v, dict):            # filter(print, ...): state -> value
+        items = [f"{k}: {_fmt(x)}" for k, x in list(v.items())[:MAX_ITEMS]]
+        return "{" + short_list(items, total=len(v)) + "}"
     if isinstance(v, (bool, np.bool_)):
         return "true" if v else "false"
     if v is None:
