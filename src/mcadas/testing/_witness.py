@@ -82,9 +82,10 @@ def most_probable_path(model, source: int, target, *, allowed=None,
     if reach.size == 0:
         return None
     end = int(reach[np.argmin(dist[reach])])
+    back = pred.tolist()                  # walking a list of ints is ~5x faster than numpy
     chain = [end]
     while chain[-1] != source:
-        chain.append(int(pred[chain[-1]]))
+        chain.append(back[chain[-1]])
     states = np.array(chain[::-1], np.int64)
     if max_steps is not None and states.size - 1 > max_steps:
         states = _layered(n, source, target, src, dst, w, int(max_steps))
