@@ -256,3 +256,40 @@ def test_synthesis_and_verify_results_have_html():
 def test_sparse_transitions_are_not_printed():
     m = Dtmc(sp.identity(5000, format="csr"), initial_states=[0])
     assert "0.0" not in repr(m) and len(repr(m)) < 100
+
+
+def test_multi_objective_results_and_schedulers_print_briefly():
+    from mcadas.engine import multiobjective as mo
+    from mcadas.models import ModelBuilder
+
+    b = ModelBuilder("mdp")            # docs/multi-objective.md: s0 -> A, B, both halves, X
+    b.add_choice("s0", {"A": 1}, action="a")
+    b.add_choice("s0", {"B": 1}, action="b")
+    b.add_choice("s0", {"A": 0.5, "B": 0.5}, action="c")
+    b.add_choice("s0", {"X": 1}, action="d")
+    for s in ("A", "B", "X"):
+        b.add_choice(s, {s: 1}, action="stay")
+        b.add_label(s, [b.state(s)])
+    m = b.build(initial="s0")
+    front = mcadas.check(m, 'multi(Pmax=? [F "A"], Pmax=? [F "B"])')
+    html = front._repr_html_()
+    assert "(0, 1), (1, 0)" in html and "2 (one per vertex)" in html
+    # P(F A) = 0.7 with P(F B) >= 0.3: play a with 0.7 and b with 0.3 (vertices (1,0), (0,1))
+    r = mcadas.check(m, 'multi(Pmax=? [F "A"], P>=0.3 [F "B"])', scheduler=True)
+    assert repr(r.scheduler) == "MixtureScheduler(2 deterministic components, weights 0.7, 0.3)"
+    rand = mo.mixture_to_randomized(r.multi.work, r.scheduler)
+    assert repr(rand) == (f"RandomizedScheduler({rand.probs.size} rows, 2 played with a "
+                          f"probability strictly between 0 and 1)")
+    assert "MixtureScheduler(" in r._repr_html_()
+    from mcadas.adas import Scenario
+    from mcadas.adas.tradeoff import RandomizedPolicy, TradeOff
+
+    pol = RandomizedPolicy(r.multi.work.mdp, rand.probs, np.array([0.7, 0.3]),
+                           property="P(F A) vs P(F B)")
+    assert repr(pol) == (f"RandomizedPolicy('P(F A) vs P(F B)': point (0.7, 0.3); "
+                         f"{rand.probs.size} rows, 2 randomised)")
+    scen = Scenario("average", 25, 15, 50)
+    t = TradeOff("liveness", scen, m, front.property, front, ("A", "B"))
+    assert repr(t) == (f"TradeOff(liveness, {scen}: 2 Pareto vertices of (A, B), "
+                       f"error {front.error:.3g})")
+    assert t._repr_html_() == html

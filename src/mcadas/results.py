@@ -134,8 +134,15 @@ class CheckResult:
         rows += [["accuracy", self.accuracy], ["method", self.method],
                  ["iterations", int(self.iterations)], ["time", f"{self.time_s:.3g} s"],
                  ["states", f"{int(self.states)} ({n_init} initial)"]]
+        if self.pareto is not None:
+            pts = [f"({', '.join(_fmt(x) for x in p)})" for p in self.pareto[:MAX_ITEMS]]
+            rows[0] = ["Pareto vertices", short_list(pts, total=len(self.pareto))]
+            if self.error is not None:
+                rows.insert(1, ["error", _fmt(self.error)])
         if self.scheduler is not None:
             rows.append(["scheduler", repr(self.scheduler)])
+        if self.schedulers:
+            rows.append(["schedulers", f"{len(self.schedulers)} (one per vertex)"])
         for n in self.notes[:MAX_ITEMS]:
             rows.append(["note", n])
         if len(self.notes) > MAX_ITEMS:

@@ -91,6 +91,12 @@ class RandomizedPolicy:
     objectives: tuple = ()
     property: str = ""
 
+    def __repr__(self) -> str:
+        point = ", ".join(f"{float(x):.6g}" for x in np.ravel(self.point))
+        mixed = int(np.count_nonzero((self.probs > 0) & (self.probs < 1)))
+        return (f"RandomizedPolicy({self.property!r}: point ({point}); {self.probs.size} "
+                f"rows, {mixed} randomised)")
+
     def induced_dtmc(self) -> Dtmc:
         m = self.model
         W = sp.csr_matrix((self.probs, (m.row_state, np.arange(m.n_choices))),
@@ -201,6 +207,15 @@ class TradeOff:
     @property
     def pareto(self) -> np.ndarray:
         return self.result.pareto
+
+    def __repr__(self) -> str:
+        n = 0 if self.pareto is None else len(self.pareto)
+        err = "" if self.result.error is None else f", error {self.result.error:.3g}"
+        return (f"TradeOff({self.kind}, {self.scenario}: {n} Pareto vertices of "
+                f"({', '.join(map(str, self.names))}){err})")
+
+    def _repr_html_(self) -> str:
+        return self.result._repr_html_()
 
     def _work_model(self):
         """The work model with the ADAS model's valuations, labels and rewards lifted."""

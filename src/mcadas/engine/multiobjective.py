@@ -152,6 +152,11 @@ class RandomizedScheduler:
         return {"kind": "randomized", "rows": nz.tolist(),
                 "probabilities": self.probs[nz].tolist()}
 
+    def __repr__(self) -> str:
+        mixed = int(np.count_nonzero((self.probs > 0) & (self.probs < 1)))
+        return (f"RandomizedScheduler({self.probs.size} rows, {mixed} played with a "
+                f"probability strictly between 0 and 1)")
+
 
 @dataclass(frozen=True, eq=False)
 class MixtureScheduler:
@@ -165,6 +170,12 @@ class MixtureScheduler:
     def to_json(self) -> dict:
         return {"kind": "mixture", "weights": [float(x) for x in self.weights],
                 "components": [c.to_json() for c in self.components]}
+
+    def __repr__(self) -> str:
+        w = ", ".join(f"{float(x):.6g}" for x in self.weights[:8])
+        more = f", ... (+{len(self.weights) - 8} more)" if len(self.weights) > 8 else ""
+        return (f"MixtureScheduler({len(self.components)} deterministic components, "
+                f"weights {w}{more})")
 
 
 # ----------------------------------------------------------------------------- work model
