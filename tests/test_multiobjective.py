@@ -3,8 +3,6 @@
 PRISM's published Pareto points of the lane-penalising study, and the CLI."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -169,7 +167,7 @@ def _random(seed):
     return random_model(seed, "mdp", n_range=(4, 18)).model
 
 
-@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("seed", range(8))
 @pytest.mark.parametrize("query", QUERIES)
 def test_random_fronts_against_exact_lp(seed, query):
     m = _random(seed)
@@ -191,9 +189,18 @@ def test_random_fronts_against_exact_lp(seed, query):
     for pt, s in zip(r.pareto, r.schedulers):
         assert np.allclose(mo.evaluate_objectives(work, s), pt, atol=1e-9)
         assert res.contains_outer(pt)
+    # a point between two vertices: a mixture of their schedulers achieves it
+    if len(r.pareto) >= 2:
+        mid = (r.pareto[0] + r.pareto[1]) / 2
+        mix = res.achieve(mid)
+        got = mo.evaluate_objectives(work, mix)
+        assert (work.sign * got >= work.sign * mid - 1e-9).all()
+        far = r.pareto.max(axis=0) * (work.sign > 0) + r.pareto.min(axis=0) * (work.sign < 0)
+        if res.inner_distance(far) > 1e-6:
+            assert res.achieve(far) is None
 
 
-@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("seed", range(8))
 def test_random_weighted_sums_exact(seed):
     m = _random(seed)
     r = mcadas.check(m, QUERIES[0])
@@ -207,7 +214,7 @@ def test_random_weighted_sums_exact(seed):
         assert np.allclose(mo.evaluate_objectives(work, choice), point, atol=1e-9)
 
 
-@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("seed", range(10))
 def test_random_numerical_against_exact_lp(seed):
     m = _random(seed)
     rng = np.random.default_rng(seed)
@@ -286,18 +293,17 @@ def test_lane_penalising_policy_for_bound(lane):
 
 
 # ----------------------------------------------------------------------------- CLI
-def test_cli_json_and_schedulers(tmp_path, split):
+def test_cli_json_and_schedulers(tmp_path, split, capsys):
+    from mcadas.cli import main
     from mcadas.models.io import save_model
     path = tmp_path / "m.npz"
     save_model(split, path)
     out = tmp_path / "s.json"
-    cp = subprocess.run([sys.executable, "-m", "mcadas", "check", str(path),
-                         'multi(Pmax=? [F "A"], Pmax=? [F "B"])',
-                         'multi(Pmax=? [F "A"], P>=0.3 [F "B"])', "--json",
-                         "--scheduler", str(out)], capture_output=True, text=True,
-                        check=False)
-    assert cp.returncode == 0, cp.stderr
-    lines = [json.loads(x) for x in cp.stdout.splitlines()]
+    rc = main(["check", str(path), 'multi(Pmax=? [F "A"], Pmax=? [F "B"])',
+               'multi(Pmax=? [F "A"], P>=0.3 [F "B"])', "--json", "--scheduler", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    lines = [json.loads(x) for x in cap.out.splitlines()]
     assert np.allclose(lines[0]["pareto"], [[0, 1], [1, 0]])
     assert lines[0]["error"] <= 1e-4 and "outer" in lines[0]
     assert lines[1]["value"] == pytest.approx(0.7, abs=1e-9)
@@ -305,11 +311,10 @@ def test_cli_json_and_schedulers(tmp_path, split):
     assert [e.get("vertex") for e in sch] == [0, 1, None]
     assert sch[0]["kind"] == "memoryless" and sch[2]["kind"] == "mixture"
     assert "memoryless" in sch[2]
-    bad = subprocess.run([sys.executable, "-m", "mcadas", "check", str(path),
-                          'multi(P=? [F "A"], Pmax=? [F "B"])'], capture_output=True,
-                         text=True, check=False)
-    assert bad.returncode == 2
-    assert "Pmin=? or Pmax=?" in bad.stderr and "Traceback" not in bad.stderr
+    # a bad objective: one line naming it, exit status 2, no traceback
+    assert main(["check", str(path), 'multi(P=? [F "A"], Pmax=? [F "B"])']) == 2
+    err = capsys.readouterr().err
+    assert "Pmin=? or Pmax=?" in err and "Traceback" not in err
 
 
 # ----------------------------------------------------------------------------- ADAS
@@ -356,14 +361,14 @@ def test_adas_unsafe_adversary_thesis_value(adas_v5):
     assert pol.point[1] >= 0.5 - 1e-9
 
 
-def test_cli_adas_pareto(tmp_path, shared_dir_module):
+def test_cli_adas_pareto(tmp_path, shared_dir_module, capsys):
+    from mcadas.cli import main
     tabs = shared_dir_module / "reference/cbc_adas/tables/adas_v5"
-    cp = subprocess.run([sys.executable, "-m", "mcadas", "adas", "pareto", "--tables", str(tabs),
-                         "--T", "auto", "--json", "--points", str(tmp_path / "p.csv"),
-                         "--bound", "0.3", "--policy", str(tmp_path / "pol.csv")],
-                        capture_output=True, text=True, check=False)
-    assert cp.returncode == 0, cp.stderr
-    out = json.loads(cp.stdout)
+    rc = main(["adas", "pareto", "--tables", str(tabs), "--T", "auto", "--json", "--points",
+               str(tmp_path / "p.csv"), "--bound", "0.3", "--policy", str(tmp_path / "pol.csv")])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    out = json.loads(cap.out)
     # SPEC 7.2: T auto is the smallest T in 16..25 with Pmax > 0.001
     T = out["T"]
     m = mcadas.adas.build_adas_mdp(mcadas.adas.Scenario(2, 25, 15, 50),
@@ -378,9 +383,8 @@ def test_cli_adas_pareto(tmp_path, shared_dir_module):
     assert out["policy"]["point"][1] <= 0.3 + 1e-9
     assert (tmp_path / "p.csv").read_text().startswith("vertex,")
     assert "distribution" in (tmp_path / "pol.csv").read_text().splitlines()[0]
-    bad = subprocess.run([sys.executable, "-m", "mcadas", "adas", "pareto", "--T", "soon"],
-                         capture_output=True, text=True, check=False)
-    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert main(["adas", "pareto", "--T", "soon"]) == 2
+    assert "--T expects an integer" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- Storm

@@ -982,6 +982,26 @@ class MultiResult:
         y = self.work.sign * np.asarray(x, float)
         return all(float(w @ y) <= c + tol for w, c in self.halfspaces)
 
+    def achieve(self, x):
+        """A :class:`MixtureScheduler` of the vertex schedulers whose values are at least as
+        good as ``x`` (objective units) in every objective, or None if ``x`` lies outside
+        the inner approximation (Pareto queries)."""
+        from scipy.optimize import linprog
+
+        if not self.schedulers:
+            return None
+        Y = self.pareto * self.work.sign
+        y = self.work.sign * np.asarray(x, float)
+        m = Y.shape[0]
+        res = linprog(np.zeros(m), A_ub=-Y.T, b_ub=-y, A_eq=np.ones((1, m)), b_eq=[1.0],
+                      bounds=(0, None), method="highs")
+        if res.status != 0:
+            return None
+        lam = np.maximum(res.x, 0)
+        keep = np.flatnonzero(lam > 1e-12)
+        return MixtureScheduler(lam[keep] / lam[keep].sum(),
+                                tuple(self.schedulers[i] for i in keep))
+
     def inner_distance(self, x) -> float:
         """How far ``x`` (objective units) lies outside the inner approximation: the
         smallest t such that ``x`` worsened by t in every objective is achieved by a
