@@ -89,6 +89,18 @@ def main(argv=None):
     except ImportError:
         print("stormpy not installed: Storm columns are skipped", file=sys.stderr)
 
+    # warm-up: import the LP and geometry code once, outside every timing
+    from mcadas.models import ModelBuilder
+    b = ModelBuilder("mdp")
+    b.add_choice(0, {1: 1})
+    b.add_choice(0, {2: 1})
+    b.add_choice(1, {1: 1})
+    b.add_choice(2, {2: 1})
+    b.add_label("one", [1])
+    b.add_label("two", [2])
+    mcadas.check(b.build(), 'multi(Pmax=? [F "one"], Pmax=? [F "two"])')
+    mcadas.check(b.build(), 'multi(Pmax=? [F "one"], P>=0.5 [F "two"])')
+
     print(f"{'model':<32} {'query':<22} {'states':>8} {'vert':>5} {'error':>9} "
           f"{'cold s':>7} {'mcadas s':>9} {'Storm s':>9} {'ratio':>6} {'Storm vert':>10} {'Storm in outer':>14}")
     with tempfile.TemporaryDirectory() as tmp:

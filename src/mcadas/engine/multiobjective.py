@@ -569,46 +569,62 @@ def weighted_optimum(work: WorkModel, w):
     initial offset) of the scheduler, its local choice per work state, and the weighted
     optimum ``w . (sign * point)``.  Exact up to rounding (acyclic pass or policy iteration
     with sparse LU)."""
-    w = _floor(w)
-    ws = w * work.sign
+    return weighted_optima(work, [w])[0]
+
+
+def weighted_optima(work: WorkModel, weights):
+    """:func:`weighted_optimum` for several weight vectors; on acyclic models all of them
+    in one backward pass."""
+    W = np.array([_floor(w) for w in weights])            # n_w x k
+    WS = (W * work.sign).T                                 # k x n_w
     plan = _plan(work)
+    out = []
     if plan is not False:
-        X, choice = _acyclic_pass(plan, work.R, ws)
-    else:
-        X, choice = _cyclic_solve(work, ws)
-    point = X[work.init] + work.offset
-    return point, choice, float(np.dot(ws, point))
+        X, choice = _acyclic_pass(plan, work.R, WS)        # n x n_w x k, n x n_w
+        for j in range(W.shape[0]):
+            point = X[work.init, j] + work.offset
+            out.append((point, choice[:, j].copy(), float(np.dot(WS[:, j], point))))
+        return out
+    for j in range(W.shape[0]):
+        X, choice = _cyclic_solve(work, WS[:, j])
+        point = X[work.init] + work.offset
+        out.append((point, choice, float(np.dot(WS[:, j], point))))
+    return out
 
 
-def _acyclic_pass(plan, R, ws):
-    """The layered backward sweep of :mod:`mcadas.engine.acyclic` for the weighted reward
-    ``R @ ws``, carrying along the k objective values of the chosen rows (so the vertex
-    comes out of the same pass).  Rows that only loop on their state pay ``rho * inf``."""
+def _acyclic_pass(plan, R, WS):
+    """The layered backward sweep of :mod:`mcadas.engine.acyclic` for the weighted rewards
+    ``R @ WS`` (one column per weight vector), carrying along the k objective values of the
+    chosen rows (so each vertex comes out of the same pass).  Rows that only loop on their
+    state pay ``rho * inf``."""
     n = plan.m
     k = R.shape[1]
-    X = np.zeros((n, k))
-    x = np.zeros(n)
-    choice = np.zeros(n, np.int64)
+    nw = WS.shape[1]
+    X = np.zeros((n, nw, k))
+    x = np.zeros((n, nw))
+    choice = np.zeros((n, nw), np.int64)
     Rp = R[plan.order]
-    rho = Rp @ ws
+    rho = Rp @ WS                                          # rows x n_w
+    cols = np.arange(nw)[None, :]
     for a, b, starts, states, lens in _blocks(plan):
         den = plan.den[a:b]
         Ab = plan.A[a:b]
         with np.errstate(divide="ignore", invalid="ignore"):
-            val = (Ab @ x + rho[a:b]) / den
-            V = (Ab @ X + Rp[a:b]) / den[:, None]
+            val = (Ab @ x + rho[a:b]) / den[:, None]
+            V = ((Ab @ X.reshape(n, nw * k)).reshape(b - a, nw, k)
+                 + Rp[a:b][:, None, :]) / den[:, None, None]
         dead = den <= 0
         if dead.any():
             r = rho[a:b][dead]
             val[dead] = np.where(r > 0, np.inf, np.where(r < 0, -np.inf, 0.0))
-            V[dead] = np.where(Rp[a:b][dead] > 0, np.inf, 0.0)
-        red = np.maximum.reduceat(val, starts)
-        hit = val >= np.repeat(red, lens)
-        idx = np.where(hit, np.arange(b - a), b - a)
-        first = np.minimum.reduceat(idx, starts)
+            V[dead] = np.where(Rp[a:b][dead] > 0, np.inf, 0.0)[:, None, :]
+        red = np.maximum.reduceat(val, starts, axis=0)     # states x n_w
+        hit = val >= np.repeat(red, lens, axis=0)
+        idx = np.where(hit, np.arange(b - a)[:, None], b - a)
+        first = np.minimum.reduceat(idx, starts, axis=0)   # states x n_w
         x[states] = red
-        X[states] = V[first]
-        choice[states] = plan.order[a + first] - plan.gs[states]
+        X[states] = V[first, cols]
+        choice[states] = plan.order[a + first] - plan.gs[states][:, None]
     return X, choice
 
 
@@ -810,21 +826,25 @@ class _Approx:
         self.queries = 0
 
     def query(self, w):
+        return self.query_many([w])[0]
+
+    def query_many(self, ws):
         from ..models.scheduler import Scheduler
 
-        wf = _floor(w)
-        point, choice, value = weighted_optimum(self.work, wf)
-        y = self.work.sign * point
-        scale = max(1.0, float(np.abs(y).max()))
-        self.halfspaces.append((wf, value + 1e-12 * scale * wf.sum()))
-        self.queries += 1
-        for p in self.points:
-            if np.allclose(p, y, rtol=0, atol=1e-13 * scale):
-                return y
-        self.points.append(y)
-        self.raw.append(point)
-        self.choices.append(Scheduler(choice))
-        return y
+        out = []
+        for w, (point, choice, value) in zip(ws, weighted_optima(self.work, ws)):
+            wf = _floor(w)
+            y = self.work.sign * point
+            scale = max(1.0, float(np.abs(y).max()))
+            self.halfspaces.append((wf, value + 1e-12 * scale * wf.sum()))
+            self.queries += 1
+            out.append(y)
+            if any(np.allclose(p, y, rtol=0, atol=1e-13 * scale) for p in self.points):
+                continue
+            self.points.append(y)
+            self.raw.append(point)
+            self.choices.append(Scheduler(choice))
+        return out
 
     # inner facets: rows (n, off) with n >= 0, n . y <= off on the inner set
     def facets(self, low):
@@ -879,6 +899,25 @@ class _Approx:
         j = int(np.argmax(d))
         f = int(np.argmax(D[j]))
         return float(d[j]), j, N[f]
+
+    def directions(self, V, low, eps, limit):
+        """The normals of the inner facets farthest from the outer vertices that are more
+        than ``eps`` away (the farthest vertex first; at most ``limit``, distinct)."""
+        N, off = self.facets(low)
+        D = (V @ N.T - off[None, :])
+        d = D.max(axis=1)
+        far = np.argsort(-d)
+        out = []
+        seen = set()
+        for j in far:
+            if d[j] <= eps or len(out) >= limit:
+                break
+            f = int(np.argmax(D[j]))
+            if f in seen:
+                continue
+            seen.add(f)
+            out.append(N[f])
+        return float(d.max()), out
 
     def box(self):
         """Lower corner of the region the approximations are compared in (below every
@@ -1043,12 +1082,15 @@ def _finish_result(kind, approx: _Approx, err, value=None, lower=None, upper=Non
 
 
 def pareto_front(work: WorkModel, *, precision: float = 1e-4, max_queries: int = 500,
-                 progress=None) -> MultiResult:
-    """Inner and outer approximation of the Pareto front at most ``precision`` apart."""
+                 batch: int = 8, progress=None) -> MultiResult:
+    """Inner and outer approximation of the Pareto front at most ``precision`` apart.
+
+    Each round queries the normals of up to ``batch`` inner facets, those farthest from the
+    outer vertices still more than ``precision`` away (one backward pass for all of them on
+    acyclic models)."""
     k = work.k
     ap = _Approx(work)
-    for i in range(k):
-        ap.query(np.eye(k)[i])
+    ap.query_many(list(np.eye(k)))
     err = 0.0
     notes = []
     while True:
@@ -1059,15 +1101,15 @@ def pareto_front(work: WorkModel, *, precision: float = 1e-4, max_queries: int =
             break
         low, high = ap.box()
         V = ap.outer_vertices(low, high)
-        err, _, w = ap.distance(V, low)
+        err, ws = ap.directions(V, low, precision, batch)
         if progress is not None:
             progress(ap.queries, err)
-        if err <= precision:
+        if err <= precision or not ws:
             break
         if ap.queries >= max_queries:
             notes.append(f"stopped after {max_queries} weight vectors with distance {err:.3g}")
             break
-        ap.query(w)
+        ap.query_many(ws)
     return _finish_result("pareto", ap, max(err, 0.0), notes=notes)
 
 
@@ -1095,8 +1137,7 @@ def achievable(work: WorkModel, *, precision: float = 1e-4, max_queries: int = 5
         c[i] = t
     ap = _Approx(work)
     notes = []
-    for i in range(k):
-        ap.query(np.eye(k)[i])
+    ap.query_many(list(np.eye(k)))
     while True:
         lam = _inner_lp(ap, c, None)
         if lam is not None:
@@ -1129,8 +1170,7 @@ def optimum(work: WorkModel, *, precision: float = 1e-4, max_queries: int = 500
     for i, t, _ in cons:
         c[i] = t
     ap = _Approx(work)
-    for i in range(k):
-        ap.query(np.eye(k)[i])
+    ap.query_many(list(np.eye(k)))
     notes = []
     while True:
         up, ystar = _outer_lp(ap, c, q)
