@@ -228,6 +228,8 @@ def test_synthesis_and_verify_results_have_html():
                                  np.full(shape, 6)),
                     AccTable(np.ones((80, 20), np.int64)),
                     DmTable(np.full((3, 80, 20), 0.5), np.full((3, 80), 0.5)))
+    assert repr(tables) == ("Tables('mcadas': ControlTable(2x3x43x20x20: 3 gain set(s), 100 runs "
+                            "per row), AccTable(80x20), DmTable(lane 1 3x80x20, lane 2 3x80))")
     scen = Scenario("average", 25, 15, 50)
     res = synthesize(scen, tables)
     html = res._repr_html_()
@@ -293,3 +295,12 @@ def test_multi_objective_results_and_schedulers_print_briefly():
     assert repr(t) == (f"TradeOff(liveness, {scen}: 2 Pareto vertices of (A, B), "
                        f"error {front.error:.3g})")
     assert t._repr_html_() == html
+
+
+def test_evaluation_repr_names_the_files(tmp_path):
+    from mcadas.adas.evaluate import Evaluation
+
+    ev = Evaluation(tmp_path, files={"grid": tmp_path / "grid.csv",
+                                     "summary": tmp_path / "summary.md"},
+                    seconds={"grid": 2.0, "total": 3.4}, summary="x" * 10_000)
+    assert repr(ev) == f"Evaluation({str(tmp_path)!r}: grid.csv, summary.md; 3 s)"

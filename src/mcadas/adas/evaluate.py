@@ -41,6 +41,12 @@ class Evaluation:
     scenarios: dict = field(default_factory=dict)
     summary: str = ""
 
+    def __repr__(self) -> str:
+        names = ", ".join(Path(str(f)).name for f in self.files.values())
+        total = float(self.seconds.get("total", sum(self.seconds.values())))
+        return (f"Evaluation({str(self.outdir)!r}: {names or 'no files'}; "
+                f"{total:.0f} s)")
+
 
 def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=None,
              client=None, n_random: int = RANDOM[0], seed: int = 0, T: int = 21,

@@ -42,6 +42,10 @@ class ControlTable:
     def n_gains(self) -> int:
         return self.crash.shape[1]
 
+    def __repr__(self) -> str:
+        return (f"ControlTable({'x'.join(map(str, self.crash.shape))}: {self.n_gains} gain "
+                f"set(s), {self.runs} runs per row)")
+
     def human(self) -> "ControlTable":
         """The C1 rows only (the human's own steering law)."""
         if self.n_gains == 1:
@@ -62,6 +66,9 @@ class AccTable:
 
     a: np.ndarray
 
+    def __repr__(self) -> str:
+        return f"AccTable({'x'.join(map(str, self.a.shape))})"
+
     def lookup(self, d, v):
         d = np.minimum(np.asarray(d), D_MAX)
         return self.a[d - 1, np.asarray(v) - V_MIN]
@@ -73,6 +80,10 @@ class DmTable:
 
     lane1: np.ndarray
     lane2: np.ndarray
+
+    def __repr__(self) -> str:
+        return (f"DmTable(lane 1 {'x'.join(map(str, self.lane1.shape))}, lane 2 "
+                f"{'x'.join(map(str, self.lane2.shape))})")
 
     def p_lane1(self, driver: int, d, v):
         d = np.minimum(np.asarray(d), D_MAX)
@@ -89,6 +100,9 @@ class Tables:
     acc: AccTable
     dm: DmTable
     source: str = "mcadas"
+
+    def __repr__(self) -> str:
+        return f"Tables({self.source!r}: {self.control!r}, {self.acc!r}, {self.dm!r})"
 
 
 # --------------------------------------------------------------------------- CSV loading
