@@ -1093,12 +1093,8 @@ def pareto_front(work: WorkModel, *, precision: float = 1e-4, max_queries: int =
     ap.query_many(list(np.eye(k)))
     err = 0.0
     notes = []
+    stalled, last_err = 0, np.inf
     while True:
-        if len(ap.points) == 1 and k > 1:
-            # all axis optima coincide: a single Pareto-optimal point (the outer set is the
-            # box below the ideal point, which that point attains)
-            err = 0.0
-            break
         low, high = ap.box()
         V = ap.outer_vertices(low, high)
         err, ws = ap.directions(V, low, precision, batch)
@@ -1109,7 +1105,14 @@ def pareto_front(work: WorkModel, *, precision: float = 1e-4, max_queries: int =
         if ap.queries >= max_queries:
             notes.append(f"stopped after {max_queries} weight vectors with distance {err:.3g}")
             break
+        if stalled >= 3:
+            notes.append(f"refinement stalled at distance {err:.3g} (rounding): the outer "
+                         f"approximation is still sound")
+            break
+        before = (len(ap.points), err)
         ap.query_many(ws)
+        stalled = stalled + 1 if len(ap.points) == before[0] and err >= last_err else 0
+        last_err = err
     return _finish_result("pareto", ap, max(err, 0.0), notes=notes)
 
 
