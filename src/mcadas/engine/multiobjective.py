@@ -1082,7 +1082,7 @@ def _finish_result(kind, approx: _Approx, err, value=None, lower=None, upper=Non
 
 
 def pareto_front(work: WorkModel, *, precision: float = 1e-4, max_queries: int = 500,
-                 batch: int = 8, progress=None) -> MultiResult:
+                 batch: int = 3, progress=None) -> MultiResult:
     """Inner and outer approximation of the Pareto front at most ``precision`` apart.
 
     Each round queries the normals of up to ``batch`` inner facets, those farthest from the
