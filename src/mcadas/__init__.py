@@ -6,14 +6,14 @@ __version__ = "0.1.0"
 from .errors import (FormatError, McadasError, MissingDependencyError, ModelError,
                      NotConvergedError, NumericalError, PropertyError, PropertySyntaxError,
                      UnknownNameError, UnsupportedError, UserError)
-from .models import Dtmc, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
+from .models import Dtmc, IntervalDtmc, IntervalMdp, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
 from .engine import SolverEnv
 from .results import CheckResult
 from .api import check, check_all, check_many, example_path, load_model
 
 __all__ = ["CheckResult", "SolverEnv", "check", "check_all", "check_many", "example_path", "load_model",
-           "Dtmc", "FormatError", "Mdp", "McadasError", "MissingDependencyError", "ModelBuilder",
-           "ModelError",
+           "Dtmc", "FormatError", "IntervalDtmc", "IntervalMdp", "Mdp", "McadasError",
+           "MissingDependencyError", "ModelBuilder", "ModelError",
            "NotConvergedError", "NumericalError", "PropertyError", "PropertySyntaxError",
            "RewardModel", "Scheduler", "StepScheduler", "UnknownNameError", "UnsupportedError",
            "UserError", "Valuations", "__version__"]

@@ -22,6 +22,10 @@ from .probabilities import (bounded_until_probabilities, next_probabilities,
 from .result import Accuracy, NumericResult, weakest
 from .rewards import (cumulative_rewards, instantaneous_rewards, reachability_rewards,
                       row_rewards, total_rewards)
+from .robust import (RobustBellman, robust_bounded_until_probabilities,
+                     robust_cumulative_rewards, robust_next_probabilities,
+                     robust_reachability_probabilities, robust_reachability_rewards,
+                     robust_until_probabilities, worst_case_resolution)
 
 __all__ = ["DEFAULT_ENV", "METHODS", "METHOD_TABLE", "MethodSpec", "NumericResult",
            "Accuracy", "weakest", "SolverEnv", "solve_system", "bottom_sccs",
@@ -29,4 +33,8 @@ __all__ = ["DEFAULT_ENV", "METHODS", "METHOD_TABLE", "MethodSpec", "NumericResul
            "expected_terminal_values", "cumulative_rewards", "instantaneous_rewards",
            "long_run_rewards", "next_probabilities", "reachability_probabilities", "reachability_probabilities_many",
            "reachability_rewards", "row_rewards", "steady_state_probabilities",
-           "total_rewards", "until_probabilities"]
+           "total_rewards", "until_probabilities",
+           "RobustBellman", "robust_bounded_until_probabilities", "robust_cumulative_rewards",
+           "robust_next_probabilities", "robust_reachability_probabilities",
+           "robust_reachability_rewards", "robust_until_probabilities",
+           "worst_case_resolution"]

@@ -290,9 +290,12 @@ class ProbOp(Expr):
     path: PathFormula
     opt: str | None = None
     bound: Bound | None = None
+    #: interval models: nature's optimisation after the scheduler's (``Pmaxmin``: "min")
+    nature: str | None = None
 
     def __str__(self) -> str:
-        return f"P{_opt_str(self.opt)}{_query_str(self.bound)} [{self.path}]"
+        return (f"P{_opt_str(self.opt)}{_opt_str(self.nature)}{_query_str(self.bound)} "
+                f"[{self.path}]")
 
 
 @dataclass(frozen=True, repr=False)
@@ -311,14 +314,17 @@ class RewardOp(Expr):
     opt: str | None = None
     bound: Bound | None = None
     steps: bool = False
+    #: interval models: nature's optimisation after the scheduler's (``Rminmax``: "max")
+    nature: str | None = None
 
     def __str__(self) -> str:
+        o = _opt_str(self.opt) + _opt_str(self.nature)
         if self.steps:
-            return f"T{_opt_str(self.opt)}{_query_str(self.bound)} [{self.path}]"
+            return f"T{o}{_query_str(self.bound)} [{self.path}]"
         if self.reward is None:
-            return f"R{_opt_str(self.opt)}{_query_str(self.bound)} [{self.path}]"
+            return f"R{o}{_query_str(self.bound)} [{self.path}]"
         idx = f'"{self.reward}"' if isinstance(self.reward, str) else str(self.reward)
-        return f"R{{{idx}}}{_opt_str(self.opt)}{_query_str(self.bound)} [{self.path}]"
+        return f"R{{{idx}}}{o}{_query_str(self.bound)} [{self.path}]"
 
 
 @dataclass(frozen=True, repr=False)

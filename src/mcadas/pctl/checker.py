@@ -100,7 +100,7 @@ class Checker:
         texts = list(texts) if texts is not None else [str(n) for n in nodes]
         out: list = [None] * len(nodes)
         groups: dict = {}
-        if not self.want_scheduler:
+        if not self.want_scheduler and not getattr(self.model, "is_interval", False):
             for i, node in enumerate(nodes):
                 if (isinstance(node, A.ProbOp) and node.bound is None
                         and isinstance(node.path, A.Eventually) and node.path.bound is None
@@ -227,6 +227,11 @@ class Checker:
 # ------------------------------------------------------------------ operator handlers
 def _opt_for(node, model):
     """min/max for the engine; universal quantification for bounds without min/max."""
+    if node.nature is not None:
+        kind = "R" if isinstance(node, A.RewardOp) else "P"
+        raise UnsupportedError(f"{kind}{node.opt}{node.nature} is for interval MDPs (scheduler "
+                               f"first, then the resolution of the intervals); this model has "
+                               f"no intervals: use {kind}{node.opt}=?")
     if not model.is_mdp:
         return None
     if node.opt is not None:
@@ -264,6 +269,9 @@ def _operator(node, checker: Checker) -> _Values:  # pragma: no cover - dispatch
 @_operator.register
 def _(node: A.ProbOp, checker: Checker) -> _Values:
     model = checker.model
+    if getattr(model, "is_interval", False):
+        from .robust import robust_operator
+        return robust_operator(node, checker)
     opt = _opt_for(node, model)
     vals = _path_probabilities(node.path, opt, checker)
     if node.bound is not None:
@@ -284,6 +292,9 @@ def _(node: A.SteadyOp, checker: Checker) -> _Values:
 @_operator.register
 def _(node: A.RewardOp, checker: Checker) -> _Values:
     model = checker.model
+    if getattr(model, "is_interval", False):
+        from .robust import robust_operator
+        return robust_operator(node, checker)
     opt = _opt_for(node, model)
     env = checker.env
     sched = checker.want_scheduler and model.is_mdp

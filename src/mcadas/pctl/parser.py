@@ -64,15 +64,28 @@ def _par(node) -> str:
 
 
 def _opt_of(kw: Token, extra) -> str | None:
-    """min/max from a keyword like Pmin plus an optional separate 'min' token."""
+    """min/max from a keyword like Pmin plus an optional separate 'min' token (interval
+    models: 'maxmin' etc., split by :func:`_split_opt`)."""
     low = str(kw).lower()
-    opt = "min" if low.endswith("min") else "max" if low.endswith("max") else None
+    opt = low[1:] if len(low) > 1 and low[0] in "pr" and low[1:] in _OPT_WORDS else None
+    if opt is None:
+        opt = "min" if low.endswith("min") else "max" if low.endswith("max") else None
     if extra is not None:
         if opt is not None:
             raise _Invalid(f"'{kw}' already says {opt}; write {kw}=? without a second "
                            f"'{extra}'", kw)
         opt = str(extra)
     return opt
+
+
+_OPT_WORDS = ("min", "max", "minmin", "minmax", "maxmin", "maxmax")
+
+
+def _split_opt(opt):
+    """'maxmin' -> ('max', 'min'); 'min' -> ('min', None)."""
+    if opt is None or len(opt) == 3:
+        return opt, None
+    return opt[:3], opt[3:]
 
 
 @v_args(inline=True)
@@ -212,10 +225,12 @@ class _Build(Transformer):
         node = _path(path, kw)
         if cond is not None:
             node = A.Conditional(node, _path(cond, kw))
-        return _inline_filter(A.ProbOp(node, _opt_of(kw, opt), bound), filt)
+        o, nat = _split_opt(_opt_of(kw, opt))
+        return _inline_filter(A.ProbOp(node, o, bound, nature=nat), filt)
 
     def reward_op(self, kw, index, opt, bound, path, filt):
-        return _inline_filter(A.RewardOp(path, index, _opt_of(kw, opt), bound), filt)
+        o, nat = _split_opt(_opt_of(kw, opt))
+        return _inline_filter(A.RewardOp(path, index, o, bound, nature=nat), filt)
 
     def time_op(self, kw, _eq, path, filt):
         if not (isinstance(path, A.Eventually) and path.bound is None):
@@ -352,7 +367,9 @@ def _expected_text(expected: set[str], before: str = "") -> str:
         what = "a path formula" if "F" in exp and before.rstrip().endswith("[") \
             else "a state formula"
         rest = exp - _STATE_START - {"F", "G", "X", "TQUERY", "CTLQ", "FUNC", "MIN", "MAX",
-                                     "PMIN", "PMAX", "RMIN", "RMAX", "S", "SMIN", "SMAX",
+                                     "PMIN", "PMAX", "RMIN", "RMAX", "PMINMIN", "PMINMAX",
+                                     "PMAXMIN", "PMAXMAX", "RMINMIN", "RMINMAX", "RMAXMIN",
+                                     "RMAXMAX", "MINMIN", "MINMAX", "MAXMIN", "MAXMAX", "S", "SMIN", "SMAX",
                                      "LRA", "LRAMIN", "LRAMAX", "FILTER", "MULTI", "C", "I"}
         if "C" in exp and "I" in exp:
             what = "a reward path formula (F phi, C<=k, C, I=k or S)"

@@ -1,0 +1,742 @@
+"""Robust numerics on interval models (:class:`~mcadas.models.IntervalDtmc` /
+:class:`~mcadas.models.IntervalMdp`): formula-free entry points taking numpy masks.
+
+Semantics (PRISM's): at every step the controller (scheduler) picks a row first, then nature
+picks a distribution inside that row's intervals; nature's choice is memoryless.  Each of the
+two optimises independently: ``ctrl`` and ``nature`` are ``"min"`` or ``"max"`` (on an interval
+DTMC there is no controller).  ``Pmaxmin`` is ``ctrl="max", nature="min"``.
+
+The inner optimisation over one row's polytope ``{p : lower <= p <= upper, sum p = 1}`` is the
+classic greedy: give every successor its lower bound, then hand the remaining mass to the
+successors in order of value (lowest first for a minimising nature) up to their upper bounds.
+:class:`RobustBellman` does that for all rows at once: rows whose intervals are points go
+through one sparse product; the others are grouped by their number of successors and sorted
+along the rows of one dense block per group (``np.argsort(..., axis=1)``), with the budget
+spent by a row-wise cumulative sum; there is no Python loop over rows or states.
+
+Soundness: reachability values are least fixpoints, so iterating from 0 gives lower bounds at
+every step, and every ``u`` with ``Phi(u) <= u`` (iterating from 1, or a verified guess as in
+optimistic value iteration) is an upper bound, with or without end components.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ModelError, NotConvergedError, UnsupportedError
+from ..models.scheduler import Scheduler, StepScheduler
+from .env import NumericResult, SolverEnv, resolve_env
+from .graph import gather_rows, nnz_rows
+
+__all__ = ["RobustBellman", "robust_until_probabilities", "robust_reachability_probabilities",
+           "robust_bounded_until_probabilities", "robust_next_probabilities",
+           "robust_reachability_rewards", "robust_cumulative_rewards", "robust_prob0",
+           "robust_prob1", "worst_case_resolution", "robust_row_rewards"]
+
+UNIT_ROUNDOFF = np.finfo(float).eps / 2
+#: bounds within this of 0 (after tightening) count as 0 in the graph precomputations
+QUAL_TOL = 1e-12
+_OPTS = ("min", "max")
+
+
+# ----------------------------------------------------------------------------- helpers
+def _check_opts(model, ctrl, nature):
+    if not getattr(model, "is_interval", False):
+        raise ModelError("robust computations need an interval model (IntervalDtmc or "
+                         "IntervalMdp)")
+    if nature not in _OPTS:
+        raise UnsupportedError("an interval model query needs min or max over the "
+                               "resolutions of the intervals (e.g. Pmin=? or Pmaxmin=?)")
+    if model.is_mdp:
+        if ctrl not in _OPTS:
+            raise UnsupportedError("an interval MDP query needs both optimisations, scheduler "
+                                   "first and nature second: Pmaxmin=?, Pmaxmax=?, Pminmin=? "
+                                   "or Pminmax=?")
+        return ctrl, nature
+    return None, nature
+
+
+def _mask(model, m, what):
+    m = np.asarray(m)
+    if m.dtype != np.bool_ or m.shape != (model.n_states,):
+        raise ModelError(f"{what} must be a boolean mask of length {model.n_states}")
+    return m
+
+
+def _tight(model):
+    """Tightened per-entry bounds with round-off near 0 snapped to 0."""
+    lo, up = model.tight_bounds
+    lo = np.where(lo < QUAL_TOL, 0.0, lo)
+    up = np.where(up < QUAL_TOL, 0.0, up)
+    return lo, up
+
+
+class _RowStats:
+    """Per-row sums of the (tight) bounds over entries into a state set, vectorised."""
+
+    def __init__(self, model):
+        self.model = model
+        self.P = model.upper
+        self.nr = nnz_rows(self.P)
+        self.lo, self.up = _tight(model)
+        self.R = self.P.shape[0]
+
+    def sums(self, B):
+        into = B[self.P.indices]
+        lo_in = np.bincount(self.nr[into], weights=self.lo[into], minlength=self.R)
+        up_in = np.bincount(self.nr[into], weights=self.up[into], minlength=self.R)
+        lo_out = np.bincount(self.nr[~into], weights=self.lo[~into], minlength=self.R)
+        up_out = np.bincount(self.nr[~into], weights=self.up[~into], minlength=self.R)
+        return lo_in, up_in, lo_out, up_out
+
+    def may_hit(self, B):
+        """Some resolution puts positive mass into B."""
+        into = B[self.P.indices] & (self.up > 0)
+        return np.bincount(self.nr[into], minlength=self.R) > 0
+
+    def can_avoid(self, B):
+        """Some resolution puts no mass into B."""
+        lo_in, _, _, up_out = self.sums(B)
+        return (lo_in <= 0) & (up_out >= 1 - 1e-9)
+
+    def must_hit(self, B):
+        return ~self.can_avoid(B)
+
+
+def _group_q(model, rows_ok, ctrl_max):
+    """Per state: exists (ctrl reacher) / forall (ctrl avoider) over its rows."""
+    gs = model.group_starts
+    if not model.is_mdp:
+        return rows_ok
+    if ctrl_max:
+        return np.logical_or.reduceat(rows_ok, gs[:-1])
+    return np.logical_and.reduceat(rows_ok, gs[:-1])
+
+
+def robust_prob0(model, phi, psi, *, ctrl_reach: bool, nature_reach: bool) -> np.ndarray:
+    """States where the reach probability of ``phi U psi`` is 0 when the controller and
+    nature each maximise (``*_reach=True``) or minimise it (a least fixpoint of
+    "some/every row puts positive mass, for some/every resolution, into Z")."""
+    st = _RowStats(model)
+    undecided = phi & ~psi
+    Z = psi.copy()
+    while True:
+        hit = st.may_hit(Z) if nature_reach else st.must_hit(Z)
+        new = Z | (undecided & _group_q(model, hit, ctrl_reach))
+        if (new == Z).all():
+            return ~Z
+        Z = new
+
+
+def robust_prob1(model, phi, psi, *, ctrl_reach: bool, nature_reach: bool,
+                 no: np.ndarray | None = None) -> np.ndarray:
+    """States where the reach probability of ``phi U psi`` is 1 (nested fixpoint
+    nu U. mu Z. psi | (phi & Q rows: the resolution stays in U and reaches Z))."""
+    st = _RowStats(model)
+    undecided = phi & ~psi
+    if no is None:
+        no = robust_prob0(model, phi, psi, ctrl_reach=ctrl_reach, nature_reach=nature_reach)
+    U = ~no
+    while True:
+        if nature_reach:
+            stay = st.can_avoid(~U)
+        else:
+            stay = ~st.may_hit(~U)
+        Z = psi & U
+        while True:
+            if nature_reach:
+                lo_in, up_in, _, _ = st.sums(Z)
+                lo_uz = st.sums(U & ~Z)[0]
+                prog = stay & (up_in > 0) & (lo_uz < 1 - 1e-9)
+            else:
+                prog = stay & st.must_hit(Z)
+            new = Z | (undecided & U & _group_q(model, prog, ctrl_reach))
+            if (new == Z).all():
+                break
+            Z = new
+        if (Z == U).all():
+            return U
+        U = Z
+
+
+# ----------------------------------------------------------------------------- operator
+class RobustBellman:
+    """One robust Bellman step on the rows of a set of states.
+
+    ``q(x)[r] = b[r] + opt_nature over p in the polytope of row r of sum_j p_j x[j]`` for the
+    selected rows (``rows``, sorted), reduced per state by the controller's min/max.  ``x`` is
+    a full-length state vector; the entries of rows may point anywhere.
+    """
+
+    def __init__(self, model, rows: np.ndarray, nature: str, ctrl: str | None = None,
+                 b: np.ndarray | None = None, entry_mask: np.ndarray | None = None):
+        self.model = model
+        self.nature = nature
+        self.ctrl = ctrl
+        rows = np.asarray(rows, np.int64)
+        self.rows = rows
+        lo_all, up_all = model.tight_bounds
+        if entry_mask is not None:
+            lo_all, up_all = _restrict(model, entry_mask)
+        P = model.upper
+        ind, lo, own = gather_rows(sp.csr_matrix((lo_all, P.indices, P.indptr),
+                                                 shape=P.shape), rows)
+        up = up_all[_entry_positions(P, rows)] if rows.size else np.zeros(0)
+        n_rows = rows.size
+        self.n_rows = n_rows
+        self.b = np.zeros(n_rows) if b is None else np.asarray(b, float)
+        width = np.maximum(up - lo, 0.0)
+        deg = np.bincount(own, minlength=n_rows)
+        slo = np.bincount(own, weights=lo, minlength=n_rows)
+        self.budget = np.clip(1.0 - slo, 0.0, 1.0)
+        wide = np.bincount(own, weights=(width > 0).astype(float), minlength=n_rows) > 0
+        wide &= self.budget > 0
+        self.L = sp.csr_matrix((lo, ind, np.concatenate([[0], np.cumsum(deg)])),
+                               shape=(n_rows, P.shape[1]))
+        # interval rows grouped by degree: dense (k x d) blocks
+        self.groups = []
+        wide_rows = np.flatnonzero(wide)
+        starts = np.concatenate([[0], np.cumsum(deg)])
+        for d in np.unique(deg[wide_rows]):
+            rr = wide_rows[deg[wide_rows] == d]
+            pos = starts[rr][:, None] + np.arange(d)[None, :]
+            self.groups.append((rr, ind[pos], width[pos], self.budget[rr]))
+        self.n_interval_rows = int(wide_rows.size)
+        # row -> state reduction (rows are sorted by state)
+        rs = model.row_state[rows]
+        first = np.concatenate([[True], rs[1:] != rs[:-1]]) if rs.size else np.zeros(0, bool)
+        self.starts = np.flatnonzero(first)
+        self.states = rs[self.starts]
+        self.row_owner = np.cumsum(first) - 1 if rs.size else np.zeros(0, np.int64)
+
+    # ---------------------------------------------------------------- evaluation
+    def q(self, x: np.ndarray, *, want_p: bool = False):
+        """Row values; with ``want_p`` also nature's extra mass per (group, entry)."""
+        out = self.L @ x + self.b
+        extras = []
+        desc = self.nature == "max"
+        for rr, cols, W, budget in self.groups:
+            V = x[cols]
+            d = cols.shape[1]
+            if d == 2:
+                v0, v1 = V[:, 0], V[:, 1]
+                first0 = (v0 >= v1) if desc else (v0 <= v1)
+                w_first = np.where(first0, W[:, 0], W[:, 1])
+                w_second = np.where(first0, W[:, 1], W[:, 0])
+                a1 = np.minimum(budget, w_first)
+                a2 = np.clip(np.minimum(budget - a1, w_second), 0.0, None)
+                A = np.empty_like(W)
+                A[:, 0] = np.where(first0, a1, a2)
+                A[:, 1] = np.where(first0, a2, a1)
+                out[rr] += A[:, 0] * v0 + A[:, 1] * v1
+            else:
+                order = np.argsort(-V if desc else V, axis=1, kind="stable")
+                Ws = np.take_along_axis(W, order, axis=1)
+                before = np.cumsum(Ws, axis=1) - Ws
+                As = np.clip(np.minimum(budget[:, None] - before, Ws), 0.0, None)
+                out[rr] += (As * np.take_along_axis(V, order, axis=1)).sum(axis=1)
+                if want_p:
+                    A = np.empty_like(As)
+                    np.put_along_axis(A, order, As, axis=1)
+            if want_p:
+                extras.append(A)
+        return (out, extras) if want_p else out
+
+    def reduce(self, q: np.ndarray) -> np.ndarray:
+        if self.ctrl is None or q.size == 0:
+            return q[self.starts] if q.size else q
+        f = np.maximum if self.ctrl == "max" else np.minimum
+        return f.reduceat(q, self.starts)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.reduce(self.q(x))
+
+    def argopt(self, q: np.ndarray, v: np.ndarray | None = None, tol: float = 0.0):
+        """Global row of the first optimal row per state (controller's choice)."""
+        if v is None:
+            v = self.reduce(q)
+        vr = v[self.row_owner]
+        good = (q >= vr - tol) if self.ctrl != "min" else (q <= vr + tol)
+        R = q.size
+        idx = np.where(good, np.arange(R), R)
+        first = np.minimum.reduceat(idx, self.starts)
+        return self.rows[first]
+
+    def resolution(self, x: np.ndarray) -> sp.csr_matrix:
+        """Nature's optimal distributions (one per selected row) against values ``x``."""
+        _, extras = self.q(x, want_p=True)
+        data = self.L.data.copy()
+        indptr = self.L.indptr
+        for (rr, cols, W, budget), A in zip(self.groups, extras):
+            pos = indptr[rr][:, None] + np.arange(cols.shape[1])[None, :]
+            data[pos] += A
+        return sp.csr_matrix((data, self.L.indices.copy(), indptr.copy()), shape=self.L.shape)
+
+
+def _entry_positions(P, rows):
+    starts = P.indptr[rows]
+    lengths = P.indptr[rows + 1] - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    owner = np.repeat(np.arange(rows.size), lengths)
+    return np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths) + starts[owner]
+
+
+def _restrict(model, entry_mask):
+    """Tight bounds after forcing the entries outside ``entry_mask`` to 0."""
+    P = model.upper
+    lo = np.where(entry_mask, model.lower.data, 0.0)
+    up = np.where(entry_mask, model.upper.data, 0.0)
+    nnz = np.diff(P.indptr)
+    R = P.shape[0]
+    slo = np.add.reduceat(lo, P.indptr[:-1]) if R else np.zeros(0)
+    sup = np.add.reduceat(up, P.indptr[:-1]) if R else np.zeros(0)
+    tl = np.maximum(lo, 1.0 - (np.repeat(sup, nnz) - up))
+    tu = np.minimum(up, 1.0 - (np.repeat(slo, nnz) - lo))
+    tl = np.where(entry_mask, np.clip(tl, 0.0, 1.0), 0.0)
+    tu = np.where(entry_mask, np.clip(np.maximum(tu, tl), 0.0, 1.0), 0.0)
+    return tl, tu
+
+
+# ----------------------------------------------------------------------------- solving
+def _converged(l, u, eps, relative):
+    g = u - l
+    if relative:
+        return bool(((g <= eps * np.abs(l)) | (g <= 0) | ((l == 0) & (g <= eps))).all())
+    return bool((g <= eps).all())
+
+
+def _acyclic_layers(model, rows, states_mask):
+    """Topological layers of the undecided states over the possible edges (self-loops
+    ignored), or None if there is a longer cycle."""
+    from .graph import gather_rows as _g
+
+    n = model.n_states
+    P = model.upper
+    idx = np.flatnonzero(states_mask)
+    ind, _, own = _g(P, rows)
+    src = model.row_state[rows][own]
+    inside = states_mask[ind] & (ind != src)
+    outdeg = np.bincount(src[inside], minlength=n)
+    T = sp.csr_matrix((np.ones(int(inside.sum())), (ind[inside], src[inside])), shape=(n, n))
+    layer = np.full(n, -1, np.int64)
+    frontier = idx[outdeg[idx] == 0]
+    L = 0
+    done = 0
+    while frontier.size:
+        layer[frontier] = L
+        done += frontier.size
+        ii, dd, _ = _g(T, frontier)
+        preds = np.unique(ii)
+        if preds.size:
+            w = np.bincount(np.searchsorted(preds, ii), weights=dd,
+                            minlength=preds.size).astype(np.int64)
+            outdeg[preds] -= w
+        frontier = preds[(outdeg[preds] == 0) & (layer[preds] == -1) & states_mask[preds]]
+        L += 1
+    if done < idx.size:
+        return None
+    return layer
+
+
+def _self_loop_ok(model, rows):
+    """Whether every self-loop among ``rows`` is a point (then it can be divided out)."""
+    P = model.upper
+    lo, up = model.tight_bounds
+    pos = _entry_positions(P, rows)
+    own = np.repeat(model.row_state[rows], np.diff(P.indptr)[rows])
+    self_e = P.indices[pos] == own
+    return bool((up[pos][self_e] - lo[pos][self_e] <= 0).all())
+
+
+def _acyclic_solve(model, rows, maybe, x, nature, ctrl, b, layer, entry_mask=None):
+    """One backward pass over the layers (exact up to rounding).  Point self-loops of
+    probability c are divided out: x = rest / (1 - c); rows that only loop are worth 0 and
+    never chosen by a maximising controller."""
+    P = model.upper
+    lo_t, _ = model.tight_bounds if entry_mask is None else _restrict(model, entry_mask)
+    rs_all = model.row_state
+    row_layer = layer[rs_all[rows]]
+    order = np.argsort(row_layer, kind="stable")
+    rows_sorted = rows[order]
+    b_sorted = b[order]
+    bounds = np.searchsorted(row_layer[order], np.arange(int(layer.max(initial=-1)) + 2))
+    pos = _entry_positions(P, rows_sorted)
+    own = np.repeat(rs_all[rows_sorted], np.diff(P.indptr)[rows_sorted])
+    self_e = P.indices[pos] == own
+    nr = np.repeat(np.arange(rows_sorted.size), np.diff(P.indptr)[rows_sorted])
+    c_self = np.bincount(nr[self_e], weights=lo_t[pos][self_e], minlength=rows_sorted.size)
+    x = x.copy()
+    choice_rows = np.full(model.n_states, -1, np.int64)
+    bad = -np.inf if ctrl != "min" else np.inf
+    for L in range(len(bounds) - 1):
+        a, bb = int(bounds[L]), int(bounds[L + 1])
+        if a == bb:
+            continue
+        rr = rows_sorted[a:bb]
+        op = RobustBellman(model, rr, nature, None, b_sorted[a:bb], entry_mask)
+        st = rs_all[rr]
+        x[st] = 0.0                       # the self-loop part is divided out below
+        q = op.q(x)
+        c = c_self[a:bb]
+        dead = c >= 1.0 - 1e-15
+        with np.errstate(divide="ignore", invalid="ignore"):
+            val = np.where(dead, 0.0, q / np.where(dead, 1.0, 1.0 - c))
+        starts = op.starts
+        states = op.states
+        if ctrl is None:
+            x[states] = val[starts]
+            choice_rows[states] = rr[starts]
+            continue
+        v2 = np.where(dead, bad, val)
+        f = np.maximum if ctrl == "max" else np.minimum
+        red = f.reduceat(v2, starts)
+        red = np.where(np.isinf(red), 0.0, red)
+        x[states] = red
+        good = ~dead & (v2 == red[op.row_owner])
+        idx = np.where(good, np.arange(rr.size), rr.size)
+        first = np.minimum.reduceat(idx, starts)
+        first = np.where(first >= rr.size, starts, first)
+        choice_rows[states] = rr[first]
+    return x, choice_rows
+
+
+def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
+           allowed_rows=None, entry_mask=None):
+    """Values on ``maybe`` with ``known`` elsewhere.  Returns (x, l, u, accuracy, method,
+    iterations, controller rows)."""
+    n = model.n_states
+    rs = model.row_state
+    rows_mask = maybe[rs]
+    if allowed_rows is not None:
+        rows_mask &= allowed_rows
+    rows = np.flatnonzero(rows_mask)
+    b = np.zeros(rows.size) if b_rows is None else b_rows[rows]
+    base = np.where(maybe, 0.0, known).astype(float)
+    if not maybe.any():
+        return base, base, base, "exact", "precomputation", 0, np.full(n, -1, np.int64)
+    if env.method in ("auto", "acyclic", "topological") and _self_loop_ok(model, rows):
+        layer = _acyclic_layers(model, rows, maybe)
+        if layer is not None:
+            x, ch = _acyclic_solve(model, rows, maybe, base, nature, ctrl, b, layer,
+                                   entry_mask)
+            return x, x, x, "exact", "acyclic (robust)", int(layer.max()) + 1, ch
+        if env.method == "acyclic":
+            raise UnsupportedError("the acyclic method needs a model whose only cycles are "
+                                   "self-loops")
+    op = RobustBellman(model, rows, nature, ctrl, b, entry_mask)
+    states = op.states
+    eps, rel = env.precision, env.relative
+    lo = base.copy()
+    if kind == "prob":
+        up = base.copy()
+        up[states] = 1.0
+        upper_known = True
+    else:
+        up = None
+        upper_known = False
+    it = 0
+    next_try = 64
+    while it < env.max_iterations:
+        it += 1
+        nl = op(lo)
+        diff = np.abs(nl - lo[states])
+        lo[states] = np.maximum(lo[states], nl)
+        if upper_known:
+            up[states] = np.minimum(up[states], op(up))
+            if (lo[states] > up[states] + 1e-9).any():
+                s = int(states[np.flatnonzero(lo[states] > up[states] + 1e-9)[0]])
+                from ..errors import NumericalError
+                raise NumericalError(f"robust interval iteration: bounds crossed at state {s}")
+            if _converged(lo[states], up[states], eps, rel):
+                return ((lo + up) / 2, lo, np.maximum(up, lo), "bounded", "interval (robust)",
+                        it, _ctrl_rows(op, lo, ctrl, n))
+        small = bool(((diff <= eps * np.abs(nl) * 0.1) | (diff == 0)).all()) if rel else \
+            bool((diff <= eps * 0.1).all())
+        if (small and it >= 2) or it >= next_try:
+            next_try = it * 2
+            if small:
+                u = _certify(op, lo, states, eps, rel)
+                if u is not None:
+                    if upper_known:
+                        u = np.minimum(u, up)
+                    return ((lo + u) / 2, lo, u, "bounded",
+                            "interval (robust, verified upper bound)", it,
+                            _ctrl_rows(op, lo, ctrl, n))
+        if not np.isfinite(lo).all() or (lo > 1e300).any():
+            from ..errors import NumericalError
+            raise NumericalError("values overflow: expected rewards are not finite")
+    gap = float(np.max(up[states] - lo[states])) if upper_known else float("nan")
+    raise NotConvergedError(f"robust interval iteration did not reach precision {eps:g} in "
+                            f"{env.max_iterations} iterations (largest gap {gap:.3g})",
+                            iterations=env.max_iterations, residual=gap)
+
+
+def _certify(op, lo, states, eps, rel, rounds=200):
+    """Find u >= lo with Phi(u) <= u (then u bounds the least fixpoint from above) from
+    guesses lo + delta, iterating u <- Phi(u) while the check fails."""
+    xs = lo[states]
+    kmax = max((g[1].shape[1] for g in op.groups), default=1)
+    kmax = max(kmax, int(np.diff(op.L.indptr).max(initial=1)))
+    for frac in (0.25, 0.05, 0.01):
+        delta = (eps * np.abs(xs) if rel else np.full_like(xs, eps)) * frac
+        delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(xs), 1e-300)))
+        if rel:
+            delta = np.where(xs == 0, eps * frac, delta)
+        u = lo.copy()
+        u[states] = xs + delta
+        for _ in range(rounds):
+            fu = op(u)
+            slack = 4 * (kmax + 2) * UNIT_ROUNDOFF * np.maximum(np.abs(u[states]), 1e-300)
+            if (fu <= u[states] + slack).all():
+                # bounds must still be within the precision
+                if _converged(xs, u[states], eps, rel):
+                    return u
+                break
+            u[states] = fu
+            if (u[states] < xs).any():
+                break
+    return None
+
+
+def _ctrl_rows(op, x, ctrl, n):
+    ch = np.full(n, -1, np.int64)
+    if op.n_rows == 0:
+        return ch
+    q = op.q(x)
+    v = op.reduce(q)
+    ch[op.states] = op.argopt(q, v, tol=1e-12 * max(1.0, float(np.abs(v).max(initial=0))))
+    return ch
+
+
+def _scheduler_from_rows(model, choice_rows, fallback=None):
+    gs = model.group_starts
+    n = model.n_states
+    ch = np.where(choice_rows >= 0, choice_rows - gs[:-1], 0 if fallback is None else fallback)
+    return Scheduler(np.asarray(ch, np.int64))
+
+
+def _stay_first(model, inside_rows):
+    from .graph import group_first
+    first = group_first(model, inside_rows)
+    return np.where(first >= 0, first - model.group_starts[:-1], 0)
+
+
+# ----------------------------------------------------------------------------- queries
+def robust_until_probabilities(model, phi, psi, *, nature: str, ctrl: str | None = None,
+                               env: SolverEnv | None = None,
+                               scheduler: bool = False) -> NumericResult:
+    """P(phi U psi) per state, optimised by the controller (``ctrl``, interval MDPs) and
+    then by nature (``nature``) over the resolutions of the intervals.
+
+    >>> import numpy as np
+    >>> from mcadas.models import IntervalDtmc
+    >>> m = IntervalDtmc.from_arrays(3, [0, 0, 1, 2], [1, 2, 1, 2], [0.1, 0.8, 1, 1],
+    ...                              [0.2, 0.9, 1, 1], initial_states=[0])
+    >>> goal = np.array([False, True, False])
+    >>> [float(robust_until_probabilities(m, np.ones(3, bool), goal, nature=o).values[0])
+    ...  for o in ("min", "max")]
+    [0.1, 0.2]
+    """
+    env = resolve_env(env)
+    ctrl, nature = _check_opts(model, ctrl, nature)
+    phi = _mask(model, phi, "phi")
+    psi = _mask(model, psi, "psi")
+    cr = ctrl != "min"
+    nr_ = nature == "max"
+    no = robust_prob0(model, phi, psi, ctrl_reach=cr, nature_reach=nr_)
+    rows = np.flatnonzero((phi & ~psi & ~no)[model.row_state])
+    if _self_loop_ok(model, rows) and env.method in ("auto", "acyclic", "topological") and \
+            _acyclic_layers(model, rows, phi & ~psi & ~no) is not None:
+        yes = psi                     # the backward pass is exact without Prob1
+    else:
+        yes = robust_prob1(model, phi, psi, ctrl_reach=cr, nature_reach=nr_, no=no)
+    maybe = ~(yes | no)
+    x, l, u, acc, meth, it, ch = _solve(model, maybe, yes.astype(float), nature, ctrl, env)
+    x, l, u = np.clip(x, 0, 1), np.clip(l, 0, 1), np.clip(u, 0, 1)
+    sched = None
+    if scheduler and model.is_mdp:
+        # maybe: the optimal rows; no (avoiding controller): a row that stays in no;
+        # yes (reaching controller): a row that stays in yes
+        fallback = np.zeros(model.n_states, np.int64)
+        st = _RowStats(model)
+        if not cr:
+            stay = (~st.may_hit(~no)) if nr_ else st.can_avoid(~no)
+            fallback = np.where(no, _stay_first(model, stay), fallback)
+        elif (yes & ~psi).any():
+            stay = (~st.may_hit(~yes)) if not nr_ else st.can_avoid(~yes)
+            fallback = np.where(yes & ~psi, _stay_first(model, stay), fallback)
+        sched = _scheduler_from_rows(model, ch, fallback)
+    return NumericResult(x, l, u, acc, meth, it, sched)
+
+
+def robust_reachability_probabilities(model, target, **kw) -> NumericResult:
+    """P(F target): :func:`robust_until_probabilities` with phi = true."""
+    return robust_until_probabilities(model, np.ones(model.n_states, bool), target, **kw)
+
+
+def robust_next_probabilities(model, psi, *, nature: str, ctrl: str | None = None,
+                              scheduler: bool = False) -> NumericResult:
+    """P(X psi): one robust step, exact."""
+    ctrl, nature = _check_opts(model, ctrl, nature)
+    psi = _mask(model, psi, "psi")
+    op = RobustBellman(model, np.arange(model.n_choices), nature, ctrl)
+    q = op.q(psi.astype(float))
+    v = np.clip(op.reduce(q), 0, 1)
+    sched = None
+    if scheduler and model.is_mdp:
+        sched = _scheduler_from_rows(model, _full_rows(op, q, v, model.n_states))
+    return NumericResult(v, v, v, "exact", "one step (robust)", 1, sched)
+
+
+def _full_rows(op, q, v, n):
+    ch = np.full(n, -1, np.int64)
+    ch[op.states] = op.argopt(q, v)
+    return ch
+
+
+def robust_bounded_until_probabilities(model, phi, psi, k: int, *, nature: str,
+                                       ctrl: str | None = None, scheduler: bool = False,
+                                       lower_steps: int = 0, env=None) -> NumericResult:
+    """P(phi U<=k psi) (after ``lower_steps`` steps of phi): k robust steps, exact."""
+    ctrl, nature = _check_opts(model, ctrl, nature)
+    phi = _mask(model, phi, "phi")
+    psi = _mask(model, psi, "psi")
+    n = model.n_states
+    if k is None:
+        res = robust_until_probabilities(model, phi, psi, nature=nature, ctrl=ctrl, env=env,
+                                         scheduler=False)
+        y, lo, up = res.values.copy(), res.lower.copy(), res.upper.copy()
+        acc, meth, iters = res.accuracy, res.method, res.iterations
+        decisions = []
+    else:
+        maybe = phi & ~psi
+        rows = np.flatnonzero(maybe[model.row_state])
+        op = RobustBellman(model, rows, nature, ctrl)
+        y = psi.astype(float)
+        decisions = []
+        for _ in range(k):
+            q = op.q(y)
+            v = op.reduce(q)
+            if scheduler and model.is_mdp:
+                decisions.append(_full_rows(op, q, v, n))
+            y = y.copy()
+            y[op.states] = v
+        lo = up = None
+        acc, meth, iters = "exact", "bounded (robust)", k
+    if lower_steps:
+        full = RobustBellman(model, np.arange(model.n_choices), nature, ctrl)
+        for _ in range(lower_steps):
+            y = np.where(phi, full(y), 0.0)
+            if lo is not None:
+                lo = np.where(phi, full(lo), 0.0)
+                up = np.where(phi, full(up), 0.0)
+    y = np.clip(y, 0, 1)
+    sched = None
+    if scheduler and model.is_mdp and decisions and not lower_steps:
+        gs = model.group_starts
+        full_ch = [np.where(d >= 0, d - gs[:-1], 0) for d in reversed(decisions)]
+        changes = []
+        for a, b in zip(full_ch[:-1], full_ch[1:]):
+            diff = np.flatnonzero(a != b)
+            changes.append((diff, b[diff]))
+        sched = StepScheduler(k, full_ch[0], tuple(changes))
+    return NumericResult(y, y if lo is None else np.clip(lo, 0, 1),
+                         y if up is None else np.clip(up, 0, 1), acc, meth, iters, sched)
+
+
+# ----------------------------------------------------------------------------- rewards
+def robust_row_rewards(model, name=None):
+    """Expected reward per row of a reward structure (as :func:`engine.row_rewards`)."""
+    from .rewards import row_rewards
+    return row_rewards(model, name)
+
+
+def robust_reachability_rewards(model, rewards, target, *, nature: str,
+                                ctrl: str | None = None, env: SolverEnv | None = None,
+                                scheduler: bool = False) -> NumericResult:
+    """Expected reward until ``target`` (infinite where a reward-maximising player can keep
+    the probability of reaching it below 1), optimised by the controller then nature."""
+    env = resolve_env(env)
+    ctrl, nature = _check_opts(model, ctrl, nature)
+    target = _mask(model, target, "target")
+    rew = np.asarray(rewards, float)
+    n = model.n_states
+    true = np.ones(n, bool)
+    # reach with probability 1 when the reward minimisers reach and the maximisers avoid
+    cr = ctrl == "min"
+    nr_ = nature == "min"
+    no = robust_prob0(model, true, target, ctrl_reach=cr, nature_reach=nr_)
+    one = robust_prob1(model, true, target, ctrl_reach=cr, nature_reach=nr_, no=no)
+    inf = ~one
+    maybe = one & ~target
+    st = _RowStats(model)
+    entry_mask = None
+    allowed = None
+    if inf.any():
+        if nature == "max":
+            bad = st.may_hit(inf)
+        else:
+            bad = st.must_hit(inf)
+            # a minimising nature stays clear of the infinite states where it can
+            entry_mask = ~inf[model.upper.indices]
+        allowed = ~bad
+    if model.is_mdp and ctrl == "min" or not model.is_mdp:
+        _zero_reward_check(model, maybe, allowed, rew, nature, ctrl)
+    x, l, u, acc, meth, it, ch = _solve(model, maybe, np.zeros(n), nature, ctrl, env,
+                                        b_rows=rew, kind="reward", allowed_rows=allowed,
+                                        entry_mask=entry_mask)
+    for arr in (x, l, u):
+        arr[inf] = np.inf
+    sched = _scheduler_from_rows(model, ch) if scheduler and model.is_mdp else None
+    return NumericResult(x, l, u, acc, meth, it, sched)
+
+
+def _zero_reward_check(model, maybe, allowed, rew, nature, ctrl):
+    """Refuse zero-reward end components that a reward minimiser could stay in: the least
+    fixpoint would count staying forever as 0 instead of infinite."""
+    if nature != "min" and ctrl != "min":
+        return
+    rows_ok = maybe[model.row_state] & (rew == 0)
+    if allowed is not None:
+        rows_ok &= allowed
+    C = maybe.copy()
+    st = _RowStats(model)
+    while True:
+        stay = rows_ok & st.can_avoid(~C) if nature == "min" else rows_ok & ~st.may_hit(~C)
+        newC = C & _group_any(model, stay)
+        if (newC == C).all():
+            break
+        C = newC
+    if C.any():
+        s = int(np.flatnonzero(C)[0])
+        raise UnsupportedError(f"the reward minimiser can stay forever without reward "
+                               f"(zero-reward end component around state {s}); robust "
+                               f"expected rewards do not support this case yet")
+
+
+def _group_any(model, rows):
+    return np.logical_or.reduceat(rows, model.group_starts[:-1])
+
+
+def robust_cumulative_rewards(model, rewards, k: int, *, nature: str,
+                              ctrl: str | None = None) -> NumericResult:
+    """Expected reward over the first k steps (R [C<=k]), exact (k robust steps)."""
+    ctrl, nature = _check_opts(model, ctrl, nature)
+    op = RobustBellman(model, np.arange(model.n_choices), nature, ctrl,
+                       np.asarray(rewards, float))
+    x = np.zeros(model.n_states)
+    for _ in range(k):
+        x = op(x)
+    return NumericResult(x, x, x, "exact", "bounded (robust)", k)
+
+
+# ----------------------------------------------------------------------------- inspection
+def worst_case_resolution(model, values, *, nature: str, rows=None):
+    """Nature's optimal resolution against per-state ``values``: a point matrix (rows x
+    states) whose row r is the distribution nature picks in row r (every row by default)."""
+    rows = np.arange(model.n_choices) if rows is None else np.asarray(rows, np.int64)
+    op = RobustBellman(model, rows, nature)
+    return op.resolution(np.asarray(values, float))

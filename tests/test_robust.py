@@ -1,0 +1,355 @@
+"""Interval models and robust verification: validation, hand-computed values, exhaustive
+resolution over the vertices of the interval polytopes (checked with the independent nominal
+engine on the vertex MDP), and a property test that every DTMC sampled inside the intervals
+has its value inside the robust bounds."""
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import mcadas
+from mcadas.engine import (SolverEnv, reachability_probabilities, reachability_rewards,
+                           bounded_until_probabilities)
+from mcadas.engine import robust as R
+from mcadas.errors import ModelError, UnsupportedError
+from mcadas.models import Dtmc, IntervalDtmc, IntervalMdp, Mdp, Valuations
+
+ENV = SolverEnv(precision=1e-10)
+
+
+# ----------------------------------------------------------------------------- helpers
+def vertices(lo, up):
+    """All vertices of {lo <= p <= up, sum p = 1} (at most one coordinate strictly inside)."""
+    d = len(lo)
+    out = set()
+    for j in range(d):
+        others = [i for i in range(d) if i != j]
+        for bits in itertools.product((0, 1), repeat=d - 1):
+            p = np.empty(d)
+            for i, bit in zip(others, bits):
+                p[i] = up[i] if bit else lo[i]
+            p[j] = 1.0 - p[others].sum()
+            if lo[j] - 1e-12 <= p[j] <= up[j] + 1e-12:
+                out.add(tuple(np.round(p, 12)))
+    return [np.array(v) for v in out]
+
+
+def vertex_mdp(model, rows=None):
+    """The MDP whose choices at a state are (row, vertex of that row's polytope) pairs:
+    nature-only resolution as an ordinary MDP (for the nominal engine)."""
+    L, U = model.lower, model.upper
+    rows = np.arange(model.n_choices) if rows is None else rows
+    rs, r_i, c_i, p_i = [], [], [], []
+    k = 0
+    for r in rows:
+        a, b = L.indptr[r], L.indptr[r + 1]
+        cols = L.indices[a:b]
+        for v in vertices(L.data[a:b], U.data[a:b]):
+            rs.append(model.row_state[r])
+            r_i.extend([k] * len(cols))
+            c_i.extend(cols)
+            p_i.extend(v)
+            k += 1
+    order = np.argsort(rs, kind="stable")
+    inv = np.empty_like(order)
+    inv[order] = np.arange(len(order))
+    return Mdp.from_arrays(model.n_states, np.array(rs)[order], inv[np.array(r_i)], c_i, p_i,
+                           initial_states=model.initial_states)
+
+
+def random_interval_model(rng, n, mdp=False, zero_lower=0.3):
+    """States n-1 (the target in the tests) and n-2 absorb; the others have 1-2 rows (MDP)
+    with 1-3 successors each and random intervals around a random distribution."""
+    rows_state, r_i, c_i, lo_i, up_i = [], [], [], [], []
+    k = 0
+    for s in range(n):
+        if s >= n - 2 and n > 2:
+            rows_state.append(s)
+            r_i.append(k)
+            c_i.append(s)
+            lo_i.append(1.0)
+            up_i.append(1.0)
+            k += 1
+            continue
+        for _ in range(rng.integers(1, 3) if mdp else 1):
+            d = min(int(rng.integers(2, 4)), n)
+            succ = rng.choice(n, size=d, replace=False)
+            p = rng.dirichlet(np.ones(d))
+            lo = np.where(rng.random(d) < zero_lower, 0.0, p * rng.uniform(0.3, 1, d))
+            up = np.minimum(1.0, p + (1 - p) * rng.uniform(0, 0.5, d))
+            rows_state.append(s)
+            r_i.extend([k] * d)
+            c_i.extend(succ)
+            lo_i.extend(lo)
+            up_i.extend(up)
+            k += 1
+    if mdp:
+        return IntervalMdp.from_arrays(n, rows_state, r_i, c_i, lo_i, up_i, initial_states=[0])
+    return IntervalDtmc.from_arrays(n, r_i, c_i, lo_i, up_i, initial_states=[0])
+
+
+def sample_inside(model, rng):
+    """A random distribution inside every row's intervals (a random convex combination of
+    two vertices)."""
+    L, U = model.lower, model.upper
+    data = np.empty(L.nnz)
+    for r in range(model.n_choices):
+        a, b = L.indptr[r], L.indptr[r + 1]
+        vs = vertices(L.data[a:b], U.data[a:b])
+        i, j = rng.integers(len(vs)), rng.integers(len(vs))
+        t = rng.random()
+        data[a:b] = t * vs[i] + (1 - t) * vs[j]
+    P = sp.csr_matrix((data, L.indices, L.indptr), shape=L.shape)
+    if model.is_mdp:
+        return Mdp(P, group_starts=model.group_starts, initial_states=model.initial_states)
+    return Dtmc(P, initial_states=model.initial_states)
+
+
+def robust(model, target, ctrl, nature, env=ENV):
+    return R.robust_reachability_probabilities(model, target, ctrl=ctrl, nature=nature,
+                                               env=env)
+
+
+def exhaustive(model, target, ctrl, nature):
+    """opt_ctrl opt_nature P(F target) by enumeration: memoryless deterministic controller
+    schedulers (enough for turn-based stochastic reachability games) times nature's vertex
+    MDP solved by the nominal engine."""
+    if not model.is_mdp or ctrl == nature:
+        m = vertex_mdp(model)
+        return reachability_probabilities(m, target, opt=nature, env=ENV).values
+    gs = model.group_starts
+    counts = np.diff(gs)
+    best = None
+    for choice in itertools.product(*[range(c) for c in counts]):
+        rows = gs[:-1] + np.array(choice)
+        m = vertex_mdp(model, rows)
+        v = reachability_probabilities(m, target, opt=nature, env=ENV).values
+        if best is None:
+            best = v
+        else:
+            best = np.maximum(best, v) if ctrl == "max" else np.minimum(best, v)
+    return best
+
+
+# ----------------------------------------------------------------------------- data layer
+def test_rows_must_admit_a_distribution_and_the_error_names_the_row():
+    with pytest.raises(ModelError, match=r"state 1 admit no probability distribution: its "
+                                         r"lower bounds sum to 1\.1"):
+        IntervalDtmc.from_arrays(2, [0, 1, 1], [1, 0, 1], [1, 0.5, 0.6], [1, 0.6, 0.7],
+                                 initial_states=[0])
+    with pytest.raises(ModelError, match=r"choice 1 of state 0 \(row 1\).*upper bounds sum "
+                                         r"to 0\.9"):
+        # state 0: choice 0 -> 1 surely; choice 1 -> 0 in [0.1, 0.4], -> 1 in [0.2, 0.5]
+        IntervalMdp.from_arrays(2, [0, 0, 1], [0, 1, 1, 2], [1, 0, 1, 1], [1, 0.1, 0.2, 1],
+                                [1, 0.4, 0.5, 1], initial_states=[0])
+    with pytest.raises(ModelError, match=r"state 0 has the interval \[0\.5, 0\.4\]"):
+        IntervalDtmc.from_arrays(2, [0, 0, 1], [0, 1, 1], [0.5, 0.5, 1], [0.4, 0.6, 1],
+                                 initial_states=[0])
+
+
+def test_lower_bound_zero_edges_and_tightening():
+    # 0 -> 1 in [0, 0.5], 0 -> 2 in [0.2, 1]: the edge to 1 can be removed, the one to 2
+    # carries at least 0.5 because 1 can take at most 0.5
+    m = IntervalDtmc.from_arrays(3, [0, 0, 1, 2], [1, 2, 1, 2], [0, 0.2, 1, 1],
+                                 [0.5, 1, 1, 1], initial_states=[0])
+    lo, up = m.tight_bounds
+    assert lo[:2].tolist() == [0.0, 0.5] and up[:2].tolist() == [0.5, 1.0]
+    assert m.n_transitions == 4 and not m.is_point
+    assert m.contains(m.nominal())
+    # an edge whose upper bound is 0 is no edge
+    m0 = IntervalDtmc.from_arrays(2, [0, 0, 1], [0, 1, 1], [1, 0, 1], [1, 0, 1],
+                                  initial_states=[0])
+    assert m0.n_transitions == 2
+
+
+def test_deadlocks_and_point_models():
+    m = IntervalDtmc.from_arrays(3, [0, 0], [1, 2], [0.5, 0.5], [0.5, 0.5], initial_states=[0],
+                                 fix_deadlocks=True)
+    assert m.n_fixed_deadlocks == 2 and m.lower[1, 1] == 1 and m.upper[2, 2] == 1
+    with pytest.raises(ModelError, match="state 1 has no outgoing transition"):
+        IntervalDtmc.from_arrays(3, [0, 0], [1, 2], [0.5, 0.5], [0.5, 0.5], initial_states=[0])
+    die = mcadas.load_model(mcadas.example_path("die"))
+    point = IntervalDtmc.from_point(die)
+    assert point.is_point
+    six = die.labels["six"]
+    a = reachability_probabilities(die, six).values
+    for nat in ("min", "max"):
+        np.testing.assert_allclose(robust(point, six, None, nat).values, a, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- by hand
+def prism_test_model():
+    """PRISM's prism-tests/functionality/verify/idtmcs/test.prism."""
+    val = Valuations(("s",), {"s": np.arange(4)})
+    return IntervalDtmc.from_arrays(4, [0, 0, 1, 2, 3], [1, 2, 1, 2, 3], [0.1, 0.8, 1, 1, 1],
+                                    [0.2, 0.9, 1, 1, 1], initial_states=[0], valuations=val)
+
+
+@pytest.mark.parametrize("prop,expected", [
+    ("Pmin=? [ F s=1 ]", 0.1), ("Pmax=? [ F s=1 ]", 0.2), ("Pmin=? [ F s=2 ]", 0.8),
+    ("Pmax=? [ F s=2 ]", 0.9), ("Pmin=? [ (G! s=1) ]", 0.8), ("Pmax=? [ (G! s=1) ]", 0.9),
+    ("Pmin=? [ (G! s=2) ]", 0.1), ("Pmax=? [ (G! s=2) ]", 0.2),
+    ("Pmin=? [ X s=1 ]", 0.1), ("Pmax=? [ F<=1 s=2 ]", 0.9), ("P>=0.1 [ F s=1 ]", True),
+    ("P>=0.15 [ F s=1 ]", False), ("P<=0.2 [ F s=1 ]", True)])
+def test_prism_idtmc_test_model(prop, expected):
+    r = mcadas.check(prism_test_model(), prop)
+    if isinstance(expected, bool):
+        assert r.value is expected
+    else:
+        assert r.value == pytest.approx(expected, abs=1e-12)
+
+
+def test_query_forms_are_checked_against_the_model_kind():
+    m = prism_test_model()
+    with pytest.raises(UnsupportedError, match="needs Pmin=\\? or Pmax=\\?"):
+        mcadas.check(m, "P=? [F s=1]")
+    with pytest.raises(UnsupportedError, match="has no scheduler"):
+        mcadas.check(m, "Pmaxmin=? [F s=1]")
+    die = mcadas.load_model(mcadas.example_path("die"))
+    with pytest.raises(UnsupportedError, match="is for interval MDPs"):
+        mcadas.check(die, 'Pmaxmin=? [F "six"]')
+    imdp = random_interval_model(np.random.default_rng(1), 4, mdp=True)
+    with pytest.raises(UnsupportedError, match="Pmaxmin"):
+        mcadas.check(imdp, "Pmax=? [F true]")
+
+
+def test_cyclic_idtmc_by_hand():
+    # 0 -> 0 in [0.2, 0.6], 0 -> 1 (goal) in [0.1, 0.5], 0 -> 2 (fail) in [0.2, 0.4]
+    # value = p1 / (p1 + p2) at a vertex: min at p1=0.1, p2=0.4 -> 0.2; max 0.5/0.7 = 5/7
+    m = IntervalDtmc.from_arrays(3, [0, 0, 0, 1, 2], [0, 1, 2, 1, 2],
+                                 [0.2, 0.1, 0.2, 1, 1], [0.6, 0.5, 0.4, 1, 1],
+                                 initial_states=[0])
+    goal = np.array([False, True, False])
+    lo = robust(m, goal, None, "min")
+    hi = robust(m, goal, None, "max")
+    assert lo.accuracy == hi.accuracy == "bounded"
+    assert lo.lower[0] <= 0.2 <= lo.upper[0] and lo.upper[0] - lo.lower[0] <= 1e-9
+    assert hi.lower[0] <= 5 / 7 <= hi.upper[0] and hi.upper[0] - hi.lower[0] <= 1e-9
+
+
+def test_nature_can_remove_an_edge_with_lower_bound_zero():
+    # 0 -> 1 (goal) in [0, 0.5], 0 -> 0 in [0.5, 1]: nature can keep the chain at 0 forever
+    m = IntervalDtmc.from_arrays(2, [0, 0, 1], [1, 0, 1], [0, 0.5, 1], [0.5, 1, 1],
+                                 initial_states=[0])
+    goal = np.array([False, True])
+    assert robust(m, goal, None, "min").values[0] == 0.0
+    assert robust(m, goal, None, "max").values[0] == pytest.approx(1.0)
+    assert robust(m, goal, None, "max").method == "precomputation"
+
+
+def test_rewards_by_hand():
+    # expected steps to leave 0: 1/p with p = P(0 -> 1) in [0.25, 0.5]
+    m = IntervalDtmc.from_arrays(2, [0, 0, 1], [0, 1, 1], [0.5, 0.25, 1], [0.75, 0.5, 1],
+                                 initial_states=[0])
+    goal = np.array([False, True])
+    one = np.ones(2)
+    lo = R.robust_reachability_rewards(m, one, goal, nature="min", env=ENV)
+    hi = R.robust_reachability_rewards(m, one, goal, nature="max", env=ENV)
+    assert lo.lower[0] <= 2 <= lo.upper[0] and lo.upper[0] - lo.lower[0] < 1e-8
+    assert hi.lower[0] <= 4 <= hi.upper[0] and hi.upper[0] - hi.lower[0] < 1e-8
+    # reward 1 per step spent in 0 over two steps: 1 + P(still in 0 after one step)
+    c = R.robust_cumulative_rewards(m, np.array([1.0, 0.0]), 2, nature="max")
+    assert c.values[0] == pytest.approx(1 + 0.75)
+    # nature can avoid the goal forever: infinite expected reward for a maximising nature
+    m2 = IntervalDtmc.from_arrays(2, [0, 0, 1], [0, 1, 1], [0.5, 0, 1], [1, 0.5, 1],
+                                  initial_states=[0])
+    assert np.isinf(R.robust_reachability_rewards(m2, one, goal, nature="max").values[0])
+    assert R.robust_reachability_rewards(m2, one, goal, nature="min", env=ENV).values[0] == \
+        pytest.approx(2.0, abs=1e-8)
+
+
+# ----------------------------------------------------------------------------- exhaustive
+@pytest.mark.parametrize("seed", range(12))
+def test_idtmc_matches_exhaustive_vertex_resolution(seed):
+    rng = np.random.default_rng(seed)
+    m = random_interval_model(rng, 7)
+    target = np.zeros(7, bool)
+    target[6] = True
+    for nat in ("min", "max"):
+        got = robust(m, target, None, nat)
+        want = exhaustive(m, target, None, nat)
+        assert (got.lower <= want + 1e-8).all() and (want <= got.upper + 1e-8).all()
+        np.testing.assert_allclose(got.values, want, atol=1e-7)
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("ctrl,nature", [("max", "min"), ("max", "max"), ("min", "min"),
+                                         ("min", "max")])
+def test_imdp_matches_exhaustive_vertex_resolution(seed, ctrl, nature):
+    rng = np.random.default_rng(100 + seed)
+    m = random_interval_model(rng, 6, mdp=True)
+    target = np.zeros(6, bool)
+    target[5] = True
+    got = R.robust_reachability_probabilities(m, target, ctrl=ctrl, nature=nature, env=ENV,
+                                              scheduler=True)
+    want = exhaustive(m, target, ctrl, nature)
+    np.testing.assert_allclose(got.values, want, atol=1e-7)
+    # the controller's scheduler achieves the value against the worst resolution
+    ind = m.induced_interval_dtmc(got.scheduler)
+    achieved = robust(ind, target, None, nature).values
+    np.testing.assert_allclose(achieved[0], want[0], atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bounded_matches_exhaustive(seed):
+    rng = np.random.default_rng(200 + seed)
+    m = random_interval_model(rng, 5, mdp=True)
+    target = np.zeros(5, bool)
+    target[4] = True
+    true = np.ones(5, bool)
+    vm = vertex_mdp(m)
+    for opt in ("min", "max"):
+        got = R.robust_bounded_until_probabilities(m, true, target, 3, ctrl=opt, nature=opt)
+        want = bounded_until_probabilities(vm, true, target, 3, opt=opt).values
+        np.testing.assert_allclose(got.values, want, atol=1e-12)
+
+
+def test_rewards_match_exhaustive():
+    rng = np.random.default_rng(7)
+    m = random_interval_model(rng, 5, zero_lower=0.0)
+    target = np.zeros(5, bool)
+    target[4] = True
+    vm = vertex_mdp(m)
+    rew = np.ones(m.n_choices)
+    for nat in ("min", "max"):
+        got = R.robust_reachability_rewards(m, rew, target, nature=nat, env=ENV)
+        want = reachability_rewards(vm, np.ones(vm.n_choices), target, opt=nat, env=ENV).values
+        fin = np.isfinite(want)
+        assert (np.isinf(got.values) == ~fin).all()
+        np.testing.assert_allclose(got.values[fin], want[fin], rtol=1e-7)
+
+
+# ----------------------------------------------------------------------------- property test
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(3, 8), mdp=st.booleans())
+def test_every_sampled_model_lies_inside_the_robust_bounds(seed, n, mdp):
+    rng = np.random.default_rng(seed)
+    m = random_interval_model(rng, n, mdp=mdp)
+    target = np.zeros(n, bool)
+    target[n - 1] = True
+    lo = robust(m, target, "min" if mdp else None, "min")
+    hi = robust(m, target, "max" if mdp else None, "max")
+    for _ in range(3):
+        d = sample_inside(m, rng)
+        if mdp:
+            vmin = reachability_probabilities(d, target, opt="min", env=ENV)
+            vmax = reachability_probabilities(d, target, opt="max", env=ENV)
+            assert (vmin.lower >= lo.lower - 1e-9).all()
+            assert (vmax.upper <= hi.upper + 1e-9).all()
+        else:
+            v = reachability_probabilities(d, target, env=ENV)
+            assert (v.lower >= lo.lower - 1e-9).all() and (v.upper <= hi.upper + 1e-9).all()
+
+
+def test_worst_case_resolution_is_inside_and_attains_the_minimum():
+    m = prism_test_model()
+    goal = np.array([False, True, False, False])
+    r = robust(m, goal, None, "min")
+    P = R.worst_case_resolution(m, r.values, nature="min")
+    d = Dtmc(P, initial_states=[0])
+    assert m.contains(d)
+    assert reachability_probabilities(d, goal).values[0] == pytest.approx(0.1)
