@@ -353,3 +353,48 @@ def test_worst_case_resolution_is_inside_and_attains_the_minimum():
     d = Dtmc(P, initial_states=[0])
     assert m.contains(d)
     assert reachability_probabilities(d, goal).values[0] == pytest.approx(0.1)
+
+
+# ----------------------------------------------------------------------------- io
+def test_interval_files_round_trip(tmp_path):
+    from mcadas.models.io import load_model, save_model
+
+    rng = np.random.default_rng(3)
+    for m in (prism_test_model(), random_interval_model(rng, 6, mdp=True)):
+        for ext in (".tra", ".drn", ".npz"):
+            path = tmp_path / f"m{ext}"
+            save_model(m, path)
+            back = load_model(path)
+            assert type(back) is type(m)
+            assert (back.lower != m.lower).nnz == 0 and (back.upper != m.upper).nnz == 0
+            assert np.array_equal(back.group_starts, m.group_starts)
+
+
+def test_prism_explicit_interval_syntax_and_errors(tmp_path):
+    from mcadas.errors import FormatError
+    from mcadas.models.io import load_model
+
+    good = tmp_path / "g.tra"
+    good.write_text("4 5\n0 1 [0.1,0.2]\n0 2 [ 0.8 , 0.9 ]\n1 1 [1,1]\n2 2 [1,1]\n3 3 [1,1]\n")
+    (tmp_path / "g.lab").write_text('0="init" 1="a"\n0: 0\n1: 1\n')
+    m = load_model(good)
+    assert isinstance(m, IntervalDtmc)
+    assert mcadas.check(m, 'Pmax=? [F "a"]').value == pytest.approx(0.2)
+    bad = tmp_path / "b.tra"
+    bad.write_text("4 5\n0 1 [0.1,0.2]\n0 2 [0.3,0.7]\n1 1 [1,1]\n2 2 [1,1]\n3 3 [1,1]\n")
+    with pytest.raises(FormatError, match=r"b\.tra:2: the intervals of state 0 admit no "
+                                          r"probability distribution: upper bounds sum"):
+        load_model(bad)
+    bad.write_text("2 2\n0 1 [0.6,0.5]\n1 1 [1,1]\n")
+    with pytest.raises(FormatError, match=r"b\.tra:2: interval \[0\.6,0\.5\]"):
+        load_model(bad)
+
+
+def test_storm_reads_the_interval_drn_we_write(tmp_path):
+    stormpy = pytest.importorskip("stormpy")
+    from mcadas.models.io import save_model
+
+    path = tmp_path / "m.drn"
+    save_model(prism_test_model(), path)
+    sm = stormpy.build_model_from_drn[stormpy.Interval](str(path))
+    assert sm.nr_states == 4 and sm.nr_transitions == 5

@@ -3,7 +3,8 @@
 Layout::
 
     @type: MDP                  (DTMC or MDP; anything else is rejected)
-    @value_type: double         (rational, parametric, interval ... are rejected)
+    @value_type: double         (or interval / double-interval, Storm's name, for interval
+                                models: "1 : [0.1, 0.3]"; rational, parametric ... rejected)
     @parameters
     <empty line>
     @reward_models
@@ -180,9 +181,14 @@ def read_drn(path, *, fix_deadlocks: bool = True,
 
     # ---- transitions
     ttext = gather(is_t).replace(b":", b" ")
+    interval = bool(hdr.get("interval"))
+    if interval:
+        from ._prism import _INTERVAL_RE
+        ttext = _INTERVAL_RE.sub(rb"\1 \2", ttext)
     try:
-        rows = parse_rows(ttext, path=p, first_line=1, ncols=(2,),
-                          expected="'successor : probability'")
+        rows = parse_rows(ttext, path=p, first_line=1, ncols=(3,) if interval else (2,),
+                          expected="'successor : [lower, upper]'" if interval else
+                          "'successor : probability'")
     except FormatError as e:
         ln = int(t_lines[e.line - 1]) if e.line is not None and e.line <= len(t_lines) else None
         raise FormatError(e.detail, path=p, line=ln) from None
@@ -191,9 +197,14 @@ def read_drn(path, *, fix_deadlocks: bool = True,
         raise FormatError("malformed transition line", path=p)
     dst = rows.int_col(0, "successor state", 0, n)
     prob = rows.values[:, 1]
-    badp = ~((prob >= 0) & (prob <= 1 + row_tolerance))
+    upper = rows.values[:, 2] if interval else prob
+    badp = ~((prob >= 0) & (prob <= 1 + row_tolerance) & (upper >= prob)
+             & (upper <= 1 + row_tolerance))
     if badp.any():
         k = int(np.flatnonzero(badp)[0])
+        if interval:
+            rows.fail(k, f"interval [{float(prob[k])!r}, {float(upper[k])!r}] is not a "
+                         f"sub-interval of [0, 1] with lower <= upper")
         rows.fail(k, f"probability {float(prob[k])!r} out of [0, 1]")
     tcount = np.bincount(trans_row, minlength=R) if len(trans_row) else np.zeros(R, np.int64)
     if (tcount == 0).any():
@@ -208,6 +219,15 @@ def read_drn(path, *, fix_deadlocks: bool = True,
             rows.fail(k, f"duplicate successor {dst[k]} in one action")
     sums = np.bincount(trans_row, weights=prob, minlength=R)
     off = np.abs(sums - 1) > row_tolerance
+    if interval:
+        sup = np.bincount(trans_row, weights=upper, minlength=R)
+        off = (sums > 1 + row_tolerance) | (sup < 1 - row_tolerance)
+        if off.any():
+            r = int(np.flatnonzero(off)[0])
+            why = (f"lower bounds sum to {float(sums[r])!r} > 1" if sums[r] > 1 + row_tolerance
+                   else f"upper bounds sum to {float(sup[r])!r} < 1")
+            raise FormatError(f"the intervals of this action admit no probability "
+                              f"distribution: {why}", path=p, line=int(a_lines[r]))
     if off.any():
         r = int(np.flatnonzero(off)[0])
         raise FormatError(f"probabilities of this action sum to {float(sums[r])!r}, expected 1",
@@ -215,10 +235,12 @@ def read_drn(path, *, fix_deadlocks: bool = True,
     if hdr["type"] == "dtmc":  # one row per state, even for states without an action
         per_state = np.bincount(row_state[trans_row], minlength=n) if R else np.zeros(n, int)
         indptr = np.concatenate([[0], np.cumsum(per_state)])
-        P = sp.csr_matrix((prob, dst, indptr), shape=(n, n))
+        shape = (n, n)
     else:
         indptr = np.concatenate([[0], np.cumsum(tcount)])
-        P = sp.csr_matrix((prob, dst, indptr), shape=(R, n))
+        shape = (R, n)
+    P = sp.csr_matrix((prob, dst, indptr), shape=shape)
+    PU = sp.csr_matrix((upper, dst.copy(), indptr.copy()), shape=shape) if interval else None
     rewards = {}
     dead = np.flatnonzero(counts == 0)
     for j, nm in enumerate(reward_names):
@@ -238,6 +260,13 @@ def read_drn(path, *, fix_deadlocks: bool = True,
     val = _valuations(body, starts, ends, typ, n)
     init = np.flatnonzero(labels["init"]) if "init" in labels else np.array([0])
     try:
+        if interval:
+            from ..interval import IntervalDtmc, IntervalMdp
+            kw = dict(initial_states=init, labels=labels, rewards=rewards, valuations=val,
+                      row_tolerance=row_tolerance, fix_deadlocks=fix_deadlocks)
+            if hdr["type"] == "dtmc":
+                return IntervalDtmc(P, PU, **kw)
+            return IntervalMdp(P, PU, group_starts=gs, action_labels=act, **kw)
         if hdr["type"] == "dtmc":
             return Dtmc(P, initial_states=init, labels=labels, rewards=rewards,
                         valuations=val, row_tolerance=row_tolerance,
@@ -295,9 +324,10 @@ def _header(data: bytes, p: str):
                                   path=p, line=line)
             hdr["type"] = t
         elif key == "value_type":
-            if val.lower() != "double":
-                raise FormatError(f"value type {val!r} is not supported (only double)",
-                                  path=p, line=line)
+            if val.lower() not in ("double", "interval", "double-interval"):
+                raise FormatError(f"value type {val!r} is not supported (only double, or "
+                                  f"interval / double-interval)", path=p, line=line)
+            hdr["interval"] = val.lower() != "double"
         elif key in ("parameters", "reward_models", "nr_states", "nr_choices"):
             if val:
                 raise FormatError(f"expected the @{key} value on the next line", path=p,
@@ -456,7 +486,10 @@ def _drn_text(model: Model) -> str:
     P = model.transitions
     gs = np.asarray(model.group_starts)
     rnames = list(model.rewards)
-    out = ["// Exported by mcadas", f"@type: {model.kind.upper()}", "@value_type: double",
+    interval = getattr(model, "is_interval", False)
+    kind = {"idtmc": "DTMC", "imdp": "MDP"}.get(model.kind, model.kind.upper())
+    out = ["// Exported by mcadas", f"@type: {kind}",
+           "@value_type: " + ("double-interval" if interval else "double"),
            "@parameters", "", "@reward_models", " ".join(rnames), "@nr_states", str(n),
            "@nr_choices", str(R), "@model"]
     hv = model.valuations is not None and len(model.valuations) > 0
@@ -517,6 +550,11 @@ def _drn_text(model: Model) -> str:
         if not a or any(ch.isspace() for ch in a):
             raise UserError(f"action name {a!r} cannot be written to DRN")
     lines[act_pos] = list(map("\taction {}{}".format, names.tolist(), rew_strings(avec, R)))
-    lines[trans_pos] = list(map("\t\t{} : {!r}".format, P.indices.tolist(), P.data.tolist()))
+    if interval:
+        lines[trans_pos] = list(map("\t\t{} : [{!r}, {!r}]".format, P.indices.tolist(),
+                                    model.lower.data.tolist(), model.upper.data.tolist()))
+    else:
+        lines[trans_pos] = list(map("\t\t{} : {!r}".format, P.indices.tolist(),
+                                    P.data.tolist()))
     out.extend(lines.tolist())
     return "\n".join(out) + "\n"

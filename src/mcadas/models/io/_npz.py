@@ -3,9 +3,11 @@
 Schema (``format_version`` 1)::
 
     format_version   int64 scalar (1)
-    kind             <U4  "dtmc" | "mdp"
+    kind             <U5  "dtmc" | "mdp" | "idtmc" | "imdp"
     n_states         int64 scalar
-    indptr, indices, data     CSR of the (rows x states) transition matrix
+    indptr, indices, data     CSR of the (rows x states) transition matrix (interval
+                     models: the lower bounds, with ``upper`` on the same pattern)
+    upper            float64 (nnz,)  interval models only
     group_starts     int64 (n_states + 1)
     initial_states   int64
     label_names      <U  (k,)        label_<i>  bool (n_states,)
@@ -56,7 +58,7 @@ def write_npz(model: Model, path, *, compress: bool = False) -> Path:
         "kind": np.array(model.kind),
         "n_states": np.int64(model.n_states),
         "indptr": P.indptr.astype(np.int64), "indices": P.indices.astype(np.int64),
-        "data": P.data,
+        "data": model.lower.data if getattr(model, "is_interval", False) else P.data,
         "group_starts": np.asarray(model.group_starts, np.int64),
         "initial_states": np.asarray(model.initial_states, np.int64),
         "n_fixed_deadlocks": np.int64(model.n_fixed_deadlocks),
@@ -77,6 +79,8 @@ def write_npz(model: Model, path, *, compress: bool = False) -> Path:
         arrays["var_names"] = _u(model.valuations.names)
         for i, nm in enumerate(model.valuations.names):
             arrays[f"var_{i}"] = model.valuations[nm]
+    if getattr(model, "is_interval", False):
+        arrays["upper"] = model.upper.data
     if model.action_labels is not None:
         arrays["action_labels"] = _u(["" if a is None else a for a in model.action_labels])
     save = np.savez_compressed if compress else np.savez
@@ -135,8 +139,10 @@ def _from_arrays(z, p, fix_deadlocks, tol) -> Model:
         raise FormatError(f"format_version {ver} is not supported (this mcadas reads version "
                           f"{FORMAT_VERSION}); upgrade mcadas or re-export the model", path=p)
     kind = str(z["kind"])
-    if kind not in ("dtmc", "mdp"):
+    if kind not in ("dtmc", "mdp", "idtmc", "imdp"):
         raise FormatError(f"unknown model kind {kind!r}", path=p)
+    interval = kind.startswith("i")
+    kind = kind[1:] if interval else kind
     n = int(z["n_states"])
     gs = z["group_starts"]
     R = int(gs[-1]) if kind == "mdp" and len(gs) else n
@@ -160,7 +166,14 @@ def _from_arrays(z, p, fix_deadlocks, tol) -> Model:
         act = raw.astype(object)
         act[raw == ""] = None
     try:
-        if kind == "dtmc":
+        if interval:
+            from ..interval import IntervalDtmc, IntervalMdp
+            U = sp.csr_matrix((z["upper"], z["indices"], indptr), shape=P.shape)
+            kw = dict(initial_states=z["initial_states"], labels=labels, rewards=rewards,
+                      valuations=val, row_tolerance=tol, fix_deadlocks=fix_deadlocks)
+            m = IntervalDtmc(P, U, **kw) if kind == "dtmc" else \
+                IntervalMdp(P, U, group_starts=gs, action_labels=act, **kw)
+        elif kind == "dtmc":
             m = Dtmc(P, initial_states=z["initial_states"], labels=labels, rewards=rewards,
                      valuations=val, row_tolerance=tol, fix_deadlocks=fix_deadlocks)
         else:

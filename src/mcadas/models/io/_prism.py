@@ -25,7 +25,9 @@ _NUMERIC_BYTES = b"0123456789 \t\r\n.-+eE"  # anything else may be an action lab
 #: a trailing action label after exactly 3 (DTMC) or 4 (MDP) numeric columns
 _ACTION_RE = {k: re.compile(rb"^([ \t]*" + rb"[ \t]+".join([rb"[-+.\w]+"] * k) + rb")[ \t]+"
                             rb"(?!(?i:nan|inf|infinity)[ \t]*\r?$)([A-Za-z_][^\s]*)[ \t]*(\r?)$",
-                            re.M) for k in (3, 4)}
+                            re.M) for k in (3, 4, 5)}
+#: an interval ``[lower,upper]`` in place of a probability (interval DTMCs/MDPs)
+_INTERVAL_RE = re.compile(rb"\[[ \t]*([^,\]\s]+)[ \t]*,[ \t]*([^\]\s]+)[ \t]*\]")
 _REWARD_NAME_RE = re.compile(r'^#\s*Reward structure\s+"([^"]*)"', re.I)
 
 
@@ -169,9 +171,14 @@ def _read_tra(path: Path, tol: float) -> dict:
         raise FormatError(f"expected a header 'states transitions' (DTMC), 'states choices "
                           f"transitions' (MDP) or 'dtmc'/'mdp', got {first.strip()[:60]!r}",
                           path=p, line=1)
+    # interval models: "[lower,upper]" in place of the probability -> two columns
+    interval = b"[" in body
+    if interval:
+        body = _INTERVAL_RE.sub(rb"\1 \2", body)
+    extra = int(interval)
     # optional trailing action label: replace it by a numeric id (only when present)
     action_names: list[str] = []
-    rx = _ACTION_RE[3 if kind == "dtmc" else 4]
+    rx = _ACTION_RE[(3 if kind == "dtmc" else 4) + extra]
     if body.translate(None, _NUMERIC_BYTES) and rx.search(body):
         ids: dict[bytes, int] = {}
 
@@ -181,28 +188,37 @@ def _read_tra(path: Path, tol: float) -> dict:
 
         body = rx.sub(sub, body)
         action_names = [k.decode("utf-8", "replace") for k in ids]
+    what = "[lower,upper]" if interval else "probability"
     if kind == "dtmc":
-        rows = parse_rows(body, path=p, first_line=2, ncols=(3, 4) if action_names else (3,),
-                          expected="'source target probability'")
+        k0 = 3 + extra
+        rows = parse_rows(body, path=p, first_line=2,
+                          ncols=(k0, k0 + 1) if action_names else (k0,),
+                          expected=f"'source target {what}'")
     else:
-        rows = parse_rows(body, path=p, first_line=2, ncols=(4, 5) if action_names else (4,),
-                          expected="'state choice target probability [action]'")
+        k0 = 4 + extra
+        rows = parse_rows(body, path=p, first_line=2,
+                          ncols=(k0, k0 + 1) if action_names else (k0,),
+                          expected=f"'state choice target {what} [action]'")
     if m is not None and len(rows) != m:
         where = "truncated? " if len(rows) < m else ""
         raise FormatError(f"{where}header says {m} transitions, file has {len(rows)}",
                           path=p, line=1)
     src = rows.int_col(0, "source state", 0, n)
     if kind == "dtmc":
-        dst_col, prob_col, act_col = 1, 2, 3
+        dst_col, prob_col, act_col = 1, 2, 3 + extra
     else:
-        dst_col, prob_col, act_col = 2, 3, 4
+        dst_col, prob_col, act_col = 2, 3, 4 + extra
     dst = rows.int_col(dst_col, "target state", 0, n)
     if n is None:
         n = int(max(src.max(initial=-1), dst.max(initial=-1))) + 1
     prob = rows.values[:, prob_col]
-    bad = ~((prob >= 0) & (prob <= 1 + tol))
+    upper = rows.values[:, prob_col + 1] if interval else prob
+    bad = ~((prob >= 0) & (prob <= 1 + tol) & (upper >= prob) & (upper <= 1 + tol))
     if bad.any():
         r = int(np.flatnonzero(bad)[0])
+        if interval:
+            rows.fail(r, f"interval [{float(prob[r])!r},{float(upper[r])!r}] is not a "
+                         f"sub-interval of [0, 1] with lower <= upper")
         rows.fail(r, f"probability {float(prob[r])!r} out of [0, 1]")
     if kind == "dtmc":
         gs = np.arange(n + 1, dtype=np.int64)
@@ -240,6 +256,18 @@ def _read_tra(path: Path, tol: float) -> dict:
     sums = np.bincount(row, weights=prob, minlength=R)
     has = np.bincount(row, minlength=R) > 0
     off = has & (np.abs(sums - 1.0) > tol)
+    if interval:
+        sup = np.bincount(row, weights=upper, minlength=R)
+        off = has & ((sums > 1 + tol) | (sup < 1 - tol))
+        if off.any():
+            r = int(np.flatnonzero(off)[0])
+            k = int(np.flatnonzero(row == r)[0])
+            s = int(np.searchsorted(gs, r, side="right") - 1)
+            what = f"state {s}" if kind == "dtmc" else f"state {s} choice {r - gs[s]}"
+            why = (f"lower bounds sum to {float(sums[r])!r} > 1" if sums[r] > 1 + tol else
+                   f"upper bounds sum to {float(sup[r])!r} < 1")
+            rows.fail(k, f"the intervals of {what} admit no probability distribution: {why} "
+                         f"(tolerance {tol:g})")
     if off.any():
         r = int(np.flatnonzero(off)[0])
         k = int(np.flatnonzero(row == r)[0])
@@ -247,7 +275,11 @@ def _read_tra(path: Path, tol: float) -> dict:
         what = f"state {s}" if kind == "dtmc" else f"state {s} choice {r - gs[s]}"
         rows.fail(k, f"probabilities of {what} sum to {float(sums[r])!r}, expected 1 "
                      f"(tolerance {tol:g})")
-    if order is None:
+    PU = None
+    if interval:
+        from ..interval import interval_csr
+        P, PU = interval_csr(R, n, row, dst, prob, upper)
+    elif order is None:
         indptr = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=R))])
         P = sp.csr_matrix((prob, dst, indptr), shape=(R, n))
     else:
@@ -261,7 +293,7 @@ def _read_tra(path: Path, tol: float) -> dict:
         names = np.array(action_names + [None], dtype=object)
         act = names[aid]
     return {"kind": kind, "n": n, "P": P, "gs": gs, "actions": act, "rows": rows,
-            "path": p}
+            "path": p, "upper": PU}
 
 
 def _trans_str(kind, rows: Rows, r: int) -> str:
@@ -538,6 +570,13 @@ def _assemble(t, label_masks, valuations, rewards, fix_deadlocks, tol, path) -> 
     if init.size == 0:
         raise FormatError("the 'init' label marks no state", path=path)
     try:
+        if t.get("upper") is not None:
+            from ..interval import IntervalDtmc, IntervalMdp
+            kw = dict(initial_states=init, labels=label_masks, rewards=rms,
+                      valuations=valuations, row_tolerance=tol, fix_deadlocks=fix_deadlocks)
+            if kind == "dtmc":
+                return IntervalDtmc(P, t["upper"], **kw)
+            return IntervalMdp(P, t["upper"], group_starts=gs, action_labels=t["actions"], **kw)
         if kind == "dtmc":
             return Dtmc(P, initial_states=init, labels=label_masks, rewards=rms,
                         valuations=valuations, row_tolerance=tol, fix_deadlocks=fix_deadlocks)
@@ -621,9 +660,13 @@ def _write_tra(model: Model, f):
     P = model.transitions
     n, R, m = model.n_states, model.n_choices, model.n_transitions
     rows = np.repeat(np.arange(R), np.diff(P.indptr))
+    if getattr(model, "is_interval", False):   # "[lower,upper]" in place of a probability
+        vals, vfmt = (model.lower.data, model.upper.data), "[{!r},{!r}]"
+    else:
+        vals, vfmt = (P.data,), "{!r}"
     if not model.is_mdp:
         f.write(f"{n} {m}\n".encode())
-        _fmt_lines(f, "{} {} {!r}\n", rows, P.indices, P.data)
+        _fmt_lines(f, "{} {} " + vfmt + "\n", rows, P.indices, *vals)
         return
     f.write(f"{n} {R} {m}\n".encode())
     rs = model.row_state[rows]
@@ -631,9 +674,9 @@ def _write_tra(model: Model, f):
     if model.action_labels is not None and any(a is not None for a in model.action_labels):
         al = np.array(["" if a is None else " " + str(a) for a in model.action_labels],
                       dtype=object)[rows]
-        _fmt_lines(f, "{} {} {} {!r}{}\n", rs, ch, P.indices, P.data, al)
+        _fmt_lines(f, "{} {} {} " + vfmt + "{}\n", rs, ch, P.indices, *vals, al)
     else:
-        _fmt_lines(f, "{} {} {} {!r}\n", rs, ch, P.indices, P.data)
+        _fmt_lines(f, "{} {} {} " + vfmt + "\n", rs, ch, P.indices, *vals)
 
 
 def _write_lab(model: Model, f):
