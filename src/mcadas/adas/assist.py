@@ -169,6 +169,17 @@ def build_adas_mdp(scenario: Scenario, tables: Tables, interventions: Interventi
     InterventionError
         If ``steer`` is on and the control table has a single gain set.
     """
+    R, iv = _adas_rules(scenario, tables, interventions, lc_decimals=lc_decimals)
+    E = _explore(R)
+    n = len(E.states)
+    names = np.array(iv.action_names, dtype=object)
+    return Mdp.from_arrays(n, E.row_state, E.row, E.dst, E.prob, initial_states=[0],
+                           labels=_labels(E, R.length),
+                           valuations=_valuations(E.states, ADAS_VARIABLES),
+                           action_labels=names[E.row_action])
+
+
+def _adas_rules(scenario, tables, interventions, *, lc_decimals=2, keep_lc_branches=False):
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
                         f"got {type(scenario).__name__}")
@@ -193,11 +204,5 @@ def build_adas_mdp(scenario: Scenario, tables: Tables, interventions: Interventi
                control=control, acc=tables.acc, dm=tables.dm, dm_at_end=False,
                suggest=iv.suggest, gamma=iv.gamma, a_dec=iv.a_dec,
                accel_deltas=iv.accel_deltas if iv.accel else None, n_steer=n_steer,
-               lc_decimals=lc_decimals)
-    E = _explore(R)
-    n = len(E.states)
-    names = np.array(iv.action_names, dtype=object)
-    return Mdp.from_arrays(n, E.row_state, E.row, E.dst, E.prob, initial_states=[0],
-                           labels=_labels(E, R.length),
-                           valuations=_valuations(E.states, ADAS_VARIABLES),
-                           action_labels=names[E.row_action])
+               lc_decimals=lc_decimals, keep_lc_branches=keep_lc_branches)
+    return R, iv

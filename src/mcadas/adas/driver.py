@@ -84,6 +84,9 @@ class _Rules:
     accel_deltas: tuple | None = None
     n_steer: int = 1                # 1 = human C1 rows only; 3 = steering actions
     lc_decimals: int | None = 2
+    #: keep both lane-change branches whatever the estimate (interval models: a crash
+    #: probability estimated as 0 or 1 still has an interval of positive width)
+    keep_lc_branches: bool = False
 
     # ------------------------------------------------------------ key encoding
     @property
@@ -106,29 +109,32 @@ class _Rules:
 
 
 class _Branches:
-    """Collects the branches (source, choice rank, action, probability, successor row)."""
+    """Collects the branches (source, choice rank, action, probability, successor row, and
+    the lane-change table row behind it: flat index, or -1; +1 crash / -1 no crash / 0)."""
 
     def __init__(self):
         self.parts = []
 
-    def add(self, idx, rank, action, prob, rows):
+    def add(self, idx, rank, action, prob, rows, table_row=-1, sign=0, keep_all=False):
         prob = np.broadcast_to(np.asarray(prob, dtype=np.float64), idx.shape)
+        table_row = np.broadcast_to(np.asarray(table_row, np.int64), idx.shape)
         keep = prob > 0.0               # zero-probability branches are dropped
-        if not keep.all():
-            idx, prob, rows = idx[keep], prob[keep], rows[keep]
+        if not keep_all and not keep.all():
+            idx, prob, rows, table_row = idx[keep], prob[keep], rows[keep], table_row[keep]
             if isinstance(action, np.ndarray):
                 action = action[keep]
             if isinstance(rank, np.ndarray):
                 rank = rank[keep]
         if idx.size:
             self.parts.append((idx, np.broadcast_to(rank, idx.shape),
-                               np.broadcast_to(action, idx.shape), prob, rows))
+                               np.broadcast_to(action, idx.shape), prob, rows, table_row,
+                               np.full(idx.shape, sign, np.int8)))
 
     def arrays(self):
         if not self.parts:
             e = np.zeros(0, np.int64)
-            return e, e, e, np.zeros(0), np.zeros((0, _NCOL), np.int64)
-        return tuple(np.concatenate([p[j] for p in self.parts]) for j in range(5))
+            return e, e, e, np.zeros(0), np.zeros((0, _NCOL), np.int64), e, e.astype(np.int8)
+        return tuple(np.concatenate([p[j] for p in self.parts]) for j in range(7))
 
 
 def _clamp_speed(v):
@@ -263,12 +269,14 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
             else:   # the generator prints both branch probabilities with 2 decimals
                 p_crash, p_ok = np.round(p, R.lc_decimals), np.round(1.0 - p, R.lc_decimals)
             act = DRIVE if R.n_steer == 1 else STEER0 + g
+            trow = np.ravel_multi_index((li, np.full_like(li, g), di, vi, np.full_like(li, wi)),
+                                        ct.crash.shape)
             crash = base.copy()
             crash[:, MU] = 2
             crash[:, LC] = 0
             crash[:, CR] = 1
             crash[:, K] = g + 1
-            out.add(idx, g, act, p_crash, crash)
+            out.add(idx, g, act, p_crash, crash, trow, 1, R.keep_lc_branches)
             ok = crash.copy()
             ok[:, CR] = 0
             bx, bt = base[:, X], base[:, T]
@@ -277,7 +285,7 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
             ok[:, V] = vf
             ok[:, A] = 0
             ok[:, LANE] = 3 - base[:, LANE]
-            out.add(idx, g, act, p_ok, ok)
+            out.add(idx, g, act, p_ok, ok, trow, -1, R.keep_lc_branches)
     return out.arrays()
 
 
@@ -303,6 +311,8 @@ class _Explored:
     row_action: np.ndarray  # per choice row (action code)
     dead: np.ndarray        # states that got a self-loop
     layers: int
+    table_row: np.ndarray   # per transition entry: flat lane-change table index or -1
+    sign: np.ndarray        # per transition entry: +1 crash branch, -1 no-crash branch, 0
 
 
 def _explore(R: _Rules) -> _Explored:
@@ -314,11 +324,12 @@ def _explore(R: _Rules) -> _Explored:
     frontier, base, n = init, 0, 1
     nr = 1 + max(3, R.n_steer, len(R.accel_deltas or ()))     # choice ranks per state
     states, src_l, dst_l, prob_l, row_l, rs_l, ra_l, dead_l = [init], [], [], [], [], [], [], []
+    tab_l, sign_l = [], []
     n_rows, layers = 0, 0
     while len(frontier):
         layers += 1
         nf = len(frontier)
-        idx, rank, act, prob, rows = _successors(frontier, R)
+        idx, rank, act, prob, rows, tab, sign = _successors(frontier, R)
         _check_domain(rows, R)
         # deadlocks: a self-loop with probability 1 (PRISM/Storm "fix deadlocks")
         dead = np.flatnonzero(np.bincount(idx, minlength=nf) == 0)
@@ -328,6 +339,8 @@ def _explore(R: _Rules) -> _Explored:
             act = np.concatenate([act, np.full(dead.size, DEADLOCK)])
             prob = np.concatenate([prob, np.ones(dead.size)])
             rows = np.concatenate([rows, frontier[dead]])
+            tab = np.concatenate([tab, np.full(dead.size, -1, np.int64)])
+            sign = np.concatenate([sign, np.zeros(dead.size, np.int8)])
             dead_l.append(base + dead)
         keys = R.encode(rows)
         uk, first, inv = np.unique(keys, return_index=True, return_inverse=True)
@@ -353,6 +366,8 @@ def _explore(R: _Rules) -> _Explored:
         src_l.append(base + idx)
         dst_l.append(uid[inv])
         prob_l.append(prob)
+        tab_l.append(tab)
+        sign_l.append(sign)
         row_l.append(n_rows + cinv)
         rs_l.append(base + uck // nr)
         ra_l.append(row_act)
@@ -362,7 +377,8 @@ def _explore(R: _Rules) -> _Explored:
         base, n = n, n + new.size
     cat = np.concatenate
     return _Explored(cat(states), cat(src_l), cat(dst_l), cat(prob_l), cat(row_l), cat(rs_l),
-                     cat(ra_l), cat(dead_l) if dead_l else np.zeros(0, np.int64), layers)
+                     cat(ra_l), cat(dead_l) if dead_l else np.zeros(0, np.int64), layers,
+                     cat(tab_l), cat(sign_l))
 
 
 def _valuations(states: np.ndarray, names) -> Valuations:
@@ -436,17 +452,23 @@ def build_human_dtmc(scenario: Scenario, tables: Tables, *, end_absorbing: bool 
     --------
     See the module docstring and ``docs/adas-models.md``.
     """
-    if not isinstance(scenario, Scenario):
-        raise TypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
-                        f"got {type(scenario).__name__}")
-    _check_tables(tables)
-    _check_decimals(lc_decimals)
-    R = _Rules(driver=scenario.driver, v0=scenario.v0, v1=scenario.v1, x1=scenario.x1,
-               length=scenario.length, horizon=scenario.horizon_for("human"),
-               control=_human_control(tables), acc=tables.acc, dm=tables.dm,
-               dm_at_end=not end_absorbing, lc_decimals=lc_decimals)
+    R = _human_rules(scenario, tables, end_absorbing=end_absorbing, lc_decimals=lc_decimals)
     E = _explore(R)
     n = len(E.states)
     return Dtmc.from_arrays(n, E.src, E.dst, E.prob, initial_states=[0],
                             labels=_labels(E, R.length),
                             valuations=_valuations(E.states, HUMAN_VARIABLES))
+
+
+def _human_rules(scenario, tables, *, end_absorbing=False, lc_decimals=2,
+                 keep_lc_branches=False) -> _Rules:
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
+                        f"got {type(scenario).__name__}")
+    _check_tables(tables)
+    _check_decimals(lc_decimals)
+    return _Rules(driver=scenario.driver, v0=scenario.v0, v1=scenario.v1, x1=scenario.x1,
+                  length=scenario.length, horizon=scenario.horizon_for("human"),
+                  control=_human_control(tables), acc=tables.acc, dm=tables.dm,
+                  dm_at_end=not end_absorbing, lc_decimals=lc_decimals,
+                  keep_lc_branches=keep_lc_branches)

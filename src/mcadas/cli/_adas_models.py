@@ -62,6 +62,7 @@ def register(adas_parser, sub) -> None:
     v.add_argument("--property", "-p", default="P=? [F crash]", help=_PROPERTY_HELP)
     v.add_argument("--tables", metavar="DIR", help=_TABLES_HELP)
     v.add_argument("--json", action="store_true", help="print one JSON object")
+    _confidence_args(v)
     v.set_defaults(func=cmd_verify)
 
     # ---- synthesize
@@ -83,6 +84,7 @@ def register(adas_parser, sub) -> None:
     s.add_argument("--policy", metavar="OUT.csv",
                    help="write the policy table (one row per reachable decision state)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    _confidence_args(s)
     s.set_defaults(func=cmd_synthesize)
 
     # ---- simulate
@@ -105,6 +107,21 @@ def register(adas_parser, sub) -> None:
 
 
 # ----------------------------------------------------------------------------- helpers
+def _confidence_args(p) -> None:
+    g = p.add_argument_group("uncertainty of the lane-change table (see "
+                             "docs/robust-verification.md)")
+    g.add_argument("--confidence", type=float, default=None, metavar="C",
+                   help="also report robust bounds: every crash probability of the lane-change "
+                        "table gets a Clopper-Pearson interval so that all hold together with "
+                        "confidence C (e.g. 0.95)")
+    g.add_argument("--correction", choices=["bonferroni", "none"], default="bonferroni",
+                   help="multiple-testing correction over the table rows the scenario uses "
+                        "(default bonferroni)")
+    g.add_argument("--table-runs", type=_positive_int, default=None, metavar="N",
+                   help="simulation runs behind each table row (default: the table's own "
+                        "count; 100 for the published tables)")
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -220,6 +237,8 @@ def cmd_verify(args) -> int:
 
     sc = _scenario(args)
     tables = _tables(args.tables, assist=False)
+    if args.confidence is not None:
+        return _robust_verify(args, sc, tables)
     r = verify(sc, tables, args.property)
     if args.json:
         print(json.dumps(r.to_json()))
@@ -238,6 +257,8 @@ def cmd_synthesize(args) -> int:
     tables = _tables(args.tables, assist=iv.steer)
     human_tables = None if args.human_tables is None else _tables(args.human_tables,
                                                                   assist=False)
+    if args.confidence is not None:
+        return _robust_synthesize(args, sc, tables, iv, human_tables)
     r = synthesize(sc, tables, args.property, iv, human_tables)
     if args.policy:
         r.policy.to_csv(args.policy)
@@ -258,6 +279,56 @@ def cmd_synthesize(args) -> int:
           f"{summ['decision_states']}; expected uses per run: {_usage_line(r.policy)}")
     if args.policy:
         print(f"policy table written to {args.policy}")
+    return 0
+
+
+def _robust_verify(args, sc, tables) -> int:
+    from ..adas.robust import robust_verify
+
+    r = robust_verify(sc, tables, args.property, confidence=args.confidence,
+                      correction=args.correction, runs=args.table_runs)
+    if args.json:
+        print(json.dumps(r.to_json()))
+        return 0
+    i = r.info
+    print(f"human DTMC {sc} ({sc.driver_name} driver): {r.nominal.states} states "
+          f"(tables: {r.nominal.tables})")
+    print(f"{r.property}: {_fmt(r.value)} (nominal, {r.nominal.result.accuracy})")
+    print(f"  with confidence {i.confidence:g}: in [{_fmt(r.robust_lower)}, "
+          f"{_fmt(r.robust_upper)}]  (Clopper-Pearson, {i.runs} runs per table row, "
+          f"{i.correction} over {i.rows_used} rows: each at {i.row_confidence:.6g}; interval "
+          f"model {r.model.n_states} states)")
+    return 0
+
+
+def _robust_synthesize(args, sc, tables, iv, human_tables) -> int:
+    from ..adas.robust import robust_synthesize
+
+    r = robust_synthesize(sc, tables, args.property, iv, confidence=args.confidence,
+                          correction=args.correction, runs=args.table_runs,
+                          human_tables=human_tables)
+    if args.policy:
+        r.nominal.policy.to_csv(args.policy)
+    if args.json:
+        out = r.to_json()
+        if args.policy:
+            out["policy_file"] = str(args.policy)
+        print(json.dumps(out))
+        return 0
+    i = r.info
+    n = r.nominal
+    print(f"ADAS MDP {sc} ({sc.driver_name} driver): {n.states} states, {n.choices} choices "
+          f"(tables: {n.tables})")
+    print(f"{r.property}: {_fmt(r.value)} (nominal optimum, {n.result.accuracy})")
+    print(f"  robust policy, guaranteed with confidence {i.confidence:g}: {_fmt(r.robust_value)}"
+          f" (worst case over the intervals; best case {_fmt(r.best_case)})")
+    print(f"  nominal policy in the worst case: {_fmt(r.nominal_worst)}")
+    print(f"  (Clopper-Pearson, {i.runs} runs per table row, {i.correction} over "
+          f"{i.rows_used} rows: each at {i.row_confidence:.6g}; interval model "
+          f"{r.model.n_states} states)")
+    print(f"human alone: {_fmt(n.human_value)}")
+    if args.policy:
+        print(f"policy table (nominal) written to {args.policy}")
     return 0
 
 

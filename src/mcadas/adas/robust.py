@@ -1,0 +1,367 @@
+"""How sure the crash probabilities are: interval models of a scenario from the run counts
+behind the lane-change table.
+
+Every collision probability ``Acc?`` of the lane-change table is a Monte-Carlo estimate, a
+count ``k`` of colliding runs out of ``n`` (100 in the published tables; mcadas's own tables
+know their run count).  :func:`interval_tables` turns each count into a Clopper-Pearson (exact
+binomial) confidence interval; :func:`interval_human_dtmc` and :func:`interval_adas_mdp` build
+the scenario's model with the crash branch of every lane change in its interval (and the
+no-crash branch in the complementary one).  The per-row confidence is corrected for the
+number ``m`` of table rows the scenario uses (Bonferroni: each row at ``1 - (1 - c) / m``), so
+with probability at least ``c`` *all* the true probabilities lie in their intervals at once,
+and then the true crash probability lies between the robust bounds.
+
+:func:`robust_verify` and :func:`robust_synthesize` report the nominal value with those bounds;
+:func:`robustness_curve` shows how the interval shrinks with more simulation runs.
+
+>>> import numpy as np
+>>> lo, hi = clopper_pearson(np.array([0, 5, 100]), 100, 0.05)
+>>> [round(float(x), 4) for x in lo], [round(float(x), 4) for x in hi]
+([0.0, 0.0164, 0.9638], [0.0362, 0.1128, 1.0])
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import UserError
+from ..models.interval import IntervalDtmc, IntervalMdp
+from ..pctl import ast as A
+from ..pctl.parser import parse_property
+from .assist import Interventions, _adas_rules
+from .driver import ADAS_VARIABLES, HUMAN_VARIABLES, _explore, _human_rules, _labels, \
+    _valuations
+from .properties import for_human, resolve
+from .scenario import Scenario
+from .tables import Tables
+
+__all__ = ["clopper_pearson", "IntervalInfo", "interval_human_dtmc", "interval_adas_mdp",
+           "RobustVerifyResult", "RobustSynthesisResult", "robust_verify", "robust_synthesize",
+           "robustness_curve", "CORRECTIONS"]
+
+#: multiple-testing corrections over the table rows a scenario uses
+CORRECTIONS = ("bonferroni", "none")
+
+
+def clopper_pearson(k, n, alpha):
+    """Two-sided Clopper-Pearson interval ``[lo, hi]`` for ``k`` successes in ``n`` trials at
+    level ``1 - alpha`` (``lo = 0`` when ``k = 0``, ``hi = 1`` when ``k = n``)."""
+    from scipy.stats import beta
+
+    k = np.asarray(k, float)
+    n = np.broadcast_to(np.asarray(n, float), k.shape)
+    with np.errstate(invalid="ignore"):
+        lo = np.where(k > 0, beta.ppf(alpha / 2, k, n - k + 1), 0.0)
+        hi = np.where(k < n, beta.ppf(1 - alpha / 2, k + 1, n - k), 1.0)
+    return np.nan_to_num(lo, nan=0.0), np.nan_to_num(hi, nan=1.0)
+
+
+@dataclass(frozen=True)
+class IntervalInfo:
+    """How an interval model was made: confidence, correction, runs, rows used."""
+
+    confidence: float
+    correction: str
+    runs: int
+    rows_used: int
+    row_confidence: float
+
+    def to_json(self) -> dict:
+        return {"confidence": self.confidence, "correction": self.correction,
+                "runs": self.runs, "table_rows_used": self.rows_used,
+                "row_confidence": self.row_confidence}
+
+
+def _counts(control, runs):
+    runs = int(control.runs if runs is None else runs)
+    if runs < 1:
+        raise UserError(f"the number of simulation runs must be positive, got {runs}")
+    k = control.crash * runs
+    kr = np.round(k)
+    if (np.abs(k - kr) > 1e-6 * runs).any():
+        i = np.unravel_index(int(np.flatnonzero((np.abs(k - kr) > 1e-6 * runs).ravel())[0]),
+                             k.shape)
+        raise UserError(f"collision probability {float(control.crash[i])!r} of the lane-change "
+                        f"table is not a count out of {runs} runs; give the table's run count "
+                        f"(runs=...)")
+    return kr, runs
+
+
+def _check_confidence(confidence, correction):
+    if not (0 < float(confidence) < 1):
+        raise UserError(f"confidence must lie strictly between 0 and 1, got {confidence}")
+    if correction not in CORRECTIONS:
+        raise UserError(f"unknown correction {correction!r}; choose one of "
+                        f"{', '.join(CORRECTIONS)}")
+
+
+def _interval_arrays(R, E, confidence, correction, runs):
+    """Lower and upper bounds per transition entry of an explored model."""
+    k, n = _counts(R.control, runs)
+    lc = E.sign != 0
+    used = np.unique(E.table_row[lc])
+    m = max(int(used.size), 1)
+    alpha = 1.0 - float(confidence)
+    row_alpha = alpha / m if correction == "bonferroni" else alpha
+    lo_t, hi_t = clopper_pearson(k.ravel()[used], n, row_alpha)
+    pos = np.searchsorted(used, E.table_row[lc])
+    lo = E.prob.copy()
+    hi = E.prob.copy()
+    crash = E.sign[lc] > 0
+    lo[lc] = np.where(crash, lo_t[pos], 1.0 - hi_t[pos])
+    hi[lc] = np.where(crash, hi_t[pos], 1.0 - lo_t[pos])
+    info = IntervalInfo(float(confidence), correction, n, int(used.size), 1.0 - row_alpha)
+    return lo, hi, info
+
+
+def interval_human_dtmc(scenario: Scenario, tables: Tables, *, confidence: float = 0.95,
+                        correction: str = "bonferroni", runs: int | None = None,
+                        end_absorbing: bool = False):
+    """The human DTMC of a scenario with every lane-change crash probability replaced by its
+    confidence interval.  Returns ``(IntervalDtmc, IntervalInfo)``.
+
+    ``runs`` overrides the table's run count (published tables: 100)."""
+    _check_confidence(confidence, correction)
+    R = _human_rules(scenario, tables, end_absorbing=end_absorbing, lc_decimals=None,
+                     keep_lc_branches=True)
+    E = _explore(R)
+    lo, hi, info = _interval_arrays(R, E, confidence, correction, runs)
+    m = IntervalDtmc.from_arrays(len(E.states), E.src, E.dst, lo, hi, initial_states=[0],
+                                 labels=_labels(E, R.length),
+                                 valuations=_valuations(E.states, HUMAN_VARIABLES))
+    return m, info
+
+
+def interval_adas_mdp(scenario: Scenario, tables: Tables,
+                      interventions: Interventions | None = None, *, confidence: float = 0.95,
+                      correction: str = "bonferroni", runs: int | None = None):
+    """The human + ADAS MDP with interval lane-change probabilities.  Returns
+    ``(IntervalMdp, IntervalInfo)``."""
+    _check_confidence(confidence, correction)
+    R, iv = _adas_rules(scenario, tables, interventions, lc_decimals=None,
+                        keep_lc_branches=True)
+    E = _explore(R)
+    lo, hi, info = _interval_arrays(R, E, confidence, correction, runs)
+    names = np.array(iv.action_names, dtype=object)
+    m = IntervalMdp.from_arrays(len(E.states), E.row_state, E.row, E.dst, lo, hi,
+                                initial_states=[0], labels=_labels(E, R.length),
+                                valuations=_valuations(E.states, ADAS_VARIABLES),
+                                action_labels=names[E.row_action])
+    return m, info
+
+
+def _api():
+    from .. import api
+
+    return api
+
+
+def _prob_query(text, opt=None, nature=None):
+    node = parse_property(text) if isinstance(text, str) else text
+    if not isinstance(node, A.ProbOp) or node.bound is not None:
+        raise UserError(f"robust bounds need a probability query such as P=? [F crash], got "
+                        f"'{node}'")
+    return A.ProbOp(node.path, opt, None, nature=nature)
+
+
+@dataclass(frozen=True, eq=False)
+class RobustVerifyResult:
+    """The human's value with the bounds the simulation data supports.
+
+    ``value`` is the nominal value (the table's estimates); with confidence ``confidence``
+    the true value lies in ``[robust_lower, robust_upper]``."""
+
+    scenario: Scenario
+    property: str
+    value: float
+    robust_lower: float
+    robust_upper: float
+    info: IntervalInfo
+    nominal: object
+    lower_result: object
+    upper_result: object
+    model: object
+    time_s: float
+
+    def to_json(self) -> dict:
+        return {"scenario": list(self.scenario.as_tuple()), "driver": self.scenario.driver_name,
+                "system": "human", "property": self.property, "value": float(self.value),
+                "robust_lower": float(self.robust_lower),
+                "robust_upper": float(self.robust_upper),
+                "confidence": self.info.confidence, **{k: v for k, v in
+                                                        self.info.to_json().items()
+                                                        if k != "confidence"},
+                "accuracy": _weakest(self.nominal.result, self.lower_result,
+                                     self.upper_result),
+                "states": self.model.n_states, "transitions": self.model.n_transitions,
+                "time_s": round(self.time_s, 6)}
+
+
+def _weakest(*results):
+    from ..engine.env import weakest
+    return weakest(*(r.accuracy if hasattr(r, "accuracy") else r.result.accuracy
+                     for r in results))
+
+
+def robust_verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]", *,
+                  confidence: float = 0.95, correction: str = "bonferroni",
+                  runs: int | None = None, env=None) -> RobustVerifyResult:
+    """Nominal value of a probability query on the human DTMC and its robust bounds over the
+    interval model (``Pmin``/``Pmax`` over the resolutions).  Sound: the lower bound is the
+    certified lower end of ``Pmin``, the upper bound the certified upper end of ``Pmax``."""
+    from .synthesis import verify
+
+    t0 = time.perf_counter()
+    text = resolve(prop, system="human", scenario=scenario)
+    node = for_human(parse_property(text))
+    nominal = verify(scenario, tables, node, env=env)
+    model, info = interval_human_dtmc(scenario, tables, confidence=confidence,
+                                      correction=correction, runs=runs)
+    lo = _api().check(model, _prob_query(node, "min"), env=env)
+    hi = _api().check(model, _prob_query(node, "max"), env=env)
+    return RobustVerifyResult(scenario, str(node), float(nominal.value),
+                              float(lo.value_lower), float(hi.value_upper), info, nominal, lo,
+                              hi, model, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True, eq=False)
+class RobustSynthesisResult:
+    """Nominal optimum, the robust policy's guaranteed bound and the nominal policy's worst
+    case.
+
+    ``value``: the nominal optimum (``Pmin``/``Pmax`` on the table's estimates).
+    ``robust_value``: the best worst case, ``Pminmax`` (for ``Pmin`` queries; ``Pmaxmin`` for
+    ``Pmax``) on the interval MDP: the robust policy achieves at least this well for every
+    model the data supports.  ``nominal_worst``: how the nominal policy fares in the worst
+    case (its interval DTMC, ``Pmax`` for ``Pmin`` queries).  ``best_case``: the optimum when
+    the intervals resolve favourably (``Pminmin``), the other end of the range."""
+
+    scenario: Scenario
+    property: str
+    value: float
+    robust_value: float
+    nominal_worst: float
+    best_case: float
+    info: IntervalInfo
+    nominal: object
+    robust_result: object
+    worst_result: object
+    model: object
+    time_s: float
+
+    def to_json(self) -> dict:
+        return {"scenario": list(self.scenario.as_tuple()), "driver": self.scenario.driver_name,
+                "system": "adas", "property": self.property, "value": float(self.value),
+                "robust_value": float(self.robust_value),
+                "nominal_worst": float(self.nominal_worst),
+                "best_case": float(self.best_case),
+                "confidence": self.info.confidence, **{k: v for k, v in
+                                                        self.info.to_json().items()
+                                                        if k != "confidence"},
+                "human_value": None if self.nominal.human_value is None
+                else float(self.nominal.human_value),
+                "accuracy": _weakest(self.nominal.result, self.robust_result,
+                                     self.worst_result),
+                "states": self.model.n_states, "choices": self.model.n_choices,
+                "transitions": self.model.n_transitions, "time_s": round(self.time_s, 6)}
+
+
+def robust_synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]",
+                      interventions: Interventions | None = None, *,
+                      confidence: float = 0.95, correction: str = "bonferroni",
+                      runs: int | None = None, human_tables: Tables | None = None,
+                      env=None) -> RobustSynthesisResult:
+    """Synthesis under uncertainty (see :class:`RobustSynthesisResult`).  Bounds are reported
+    on the safe side: the upper end of a certified interval for a minimised crash
+    probability, the lower end for a maximised probability."""
+    from .synthesis import synthesize
+
+    t0 = time.perf_counter()
+    nominal = synthesize(scenario, tables, prop, interventions, human_tables, env=env)
+    node = parse_property(nominal.property)
+    opt = node.opt
+    worse = "max" if opt == "min" else "min"
+    model, info = interval_adas_mdp(scenario, tables, interventions, confidence=confidence,
+                                    correction=correction, runs=runs)
+    rr = _api().check(model, _prob_query(node, opt, worse), env=env)
+    bc = _api().check(model, _prob_query(node, opt, opt), env=env)
+    # the nominal policy on the interval model, matched by state valuation (the interval
+    # model keeps lane-change branches whose estimate is 0 or 1, so it has more states)
+    ind = _nominal_policy_interval_dtmc(nominal, model)
+    wr = _api().check(ind, _prob_query(node, worse))
+    def pick(r, safe=True):
+        return float(r.value_upper if (opt == "min") == safe else r.value_lower)
+
+    return RobustSynthesisResult(scenario, nominal.property, float(nominal.value), pick(rr),
+                                 pick(wr), pick(bc, safe=False), info, nominal, rr, wr, model,
+                                 time.perf_counter() - t0)
+
+
+def _nominal_policy_interval_dtmc(nominal, imdp):
+    """The interval DTMC of the interval MDP under the nominal policy.  States are matched
+    by valuation; states the nominal model never reaches (behind a lane change whose
+    estimated crash probability was 1) play the choice of rank 0."""
+    nm = nominal.model
+    names = nm.valuations.names
+    a = np.stack([nm.valuations[v].astype(np.int64) for v in names], axis=1)
+    b = np.stack([imdp.valuations[v].astype(np.int64) for v in names], axis=1)
+    low = np.minimum(a.min(axis=0, initial=0), b.min(axis=0, initial=0))
+    a, b = a - low, b - low
+    rad = np.maximum(a.max(axis=0, initial=0), b.max(axis=0, initial=0)) + 1
+    ka = np.ravel_multi_index(a.T, rad)
+    kb = np.ravel_multi_index(b.T, rad)
+    order = np.argsort(ka)
+    pos = np.searchsorted(ka[order], kb)
+    pos = np.minimum(pos, len(ka) - 1)
+    found = ka[order][pos] == kb
+    src = order[pos]
+    choice = np.zeros(imdp.n_states, np.int64)
+    pol = nominal.policy.choices if hasattr(nominal.policy, "choices") else None
+    if pol is None:
+        pol = nominal.result.scheduler.choices
+    # local choice index -> action label, matched by label within the state
+    la = nm.action_labels
+    lb = imdp.action_labels
+    gsa, gsb = nm.group_starts, imdp.group_starts
+    want = np.where(found, la[gsa[:-1][src] + pol[src]] if la is not None else None, None)
+    counts = np.diff(gsb)
+    for j in range(int(counts.max(initial=1))):
+        ok = (counts > j) & found
+        if lb is not None:
+            rows = gsb[:-1] + j
+            hit = ok & (lb[np.minimum(rows, len(lb) - 1)] == want)
+        else:
+            hit = ok & (pol[src] == j)
+        choice = np.where(hit, j, choice)
+    return imdp.induced_interval_dtmc(choice)
+
+
+def robustness_curve(scenario: Scenario, *, runs=(100, 400, 1600), confidence: float = 0.95,
+                     correction: str = "bonferroni", seed: int = 0, systems=("human", "adas"),
+                     cache_dir=None, progress=None, prop_human: str = "P=? [F crash]",
+                     prop_adas: str = "Pmin=? [F crash]", env=None) -> list[dict]:
+    """Nominal value and robust bounds against the number of simulation runs per table row,
+    with mcadas's own simulated tables (one row per (system, runs))."""
+    from .tablegen import simulated_tables
+    from .tables import ADAS_GAINS
+
+    out = []
+    for n in runs:
+        tables = simulated_tables(runs=int(n), seed=seed, gains=ADAS_GAINS,
+                                  cache_dir=cache_dir, progress=progress)
+        if "human" in systems:
+            r = robust_verify(scenario, tables, prop_human, confidence=confidence,
+                              correction=correction, env=env)
+            out.append({"system": "human", "runs": int(n), "value": r.value,
+                        "lower": r.robust_lower, "upper": r.robust_upper,
+                        "rows_used": r.info.rows_used})
+        if "adas" in systems:
+            r = robust_synthesize(scenario, tables, prop_adas, confidence=confidence,
+                                  correction=correction, env=env)
+            out.append({"system": "adas", "runs": int(n), "value": r.value,
+                        "lower": r.best_case, "upper": r.robust_value,
+                        "nominal_worst": r.nominal_worst, "rows_used": r.info.rows_used})
+    return out
