@@ -270,8 +270,7 @@ def _operator(node, checker: Checker) -> _Values:  # pragma: no cover - dispatch
 def _(node: A.ProbOp, checker: Checker) -> _Values:
     model = checker.model
     if getattr(model, "is_interval", False):
-        from .robust import robust_operator
-        return robust_operator(node, checker)
+        return _robust(node, checker)
     opt = _opt_for(node, model)
     vals = _path_probabilities(node.path, opt, checker)
     if node.bound is not None:
@@ -293,8 +292,7 @@ def _(node: A.SteadyOp, checker: Checker) -> _Values:
 def _(node: A.RewardOp, checker: Checker) -> _Values:
     model = checker.model
     if getattr(model, "is_interval", False):
-        from .robust import robust_operator
-        return robust_operator(node, checker)
+        return _robust(node, checker)
     opt = _opt_for(node, model)
     env = checker.env
     sched = checker.want_scheduler and model.is_mdp
@@ -445,6 +443,17 @@ def _conditional(path: A.Conditional, opt, checker: Checker) -> _Values:
     b = checker._mask(c.operand)
     r = engine.conditional_reachability(model, a, b, env=checker.env)
     return _Values.of(r)
+
+
+def _robust(node, checker):
+    """P and R on interval models (:mod:`mcadas.pctl.robust`), with this module's helpers."""
+    from types import SimpleNamespace
+
+    from .robust import robust_operator
+
+    h = SimpleNamespace(Values=_Values, compare=_compare, step_window=_step_window, dual=_dual,
+                        reward_name=_reward_name, steps=_steps)
+    return robust_operator(node, checker, h)
 
 
 def check_property(model, node: A.Expr, *, text=None, constants=None, env=None,

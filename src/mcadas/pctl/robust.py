@@ -49,22 +49,21 @@ def _flip(o):
     return None if o is None else ("max" if o == "min" else "min")
 
 
-def robust_operator(node, checker):
-    """Values of a ``P`` or ``R`` operator on an interval model (a checker ``_Values``)."""
-    from .checker import _compare, _Values
-
+def robust_operator(node, checker, h):
+    """Values of a ``P`` or ``R`` operator on an interval model.  ``h`` carries the
+    checker's helpers (``Values``, ``compare``, ``step_window``, ``dual``, ``reward_name``,
+    ``steps``), so that this module does not import the checker."""
     model = checker.model
     ctrl, nature = _opts(node, model)
     if isinstance(node, A.ProbOp):
-        vals = _path(node.path, ctrl, nature, checker)
+        vals = _path(node.path, ctrl, nature, checker, h)
     else:
-        vals = _Values.of(_rewards(node, ctrl, nature, checker))
-    return _compare(vals, node.bound, checker) if node.bound is not None else vals
+        vals = h.Values.of(_rewards(node, ctrl, nature, checker, h))
+    return h.compare(vals, node.bound, checker) if node.bound is not None else vals
 
 
-def _until(left, right, bound, ctrl, nature, checker):
-    from .checker import _step_window, _Values
-
+def _until(left, right, bound, ctrl, nature, checker, h):
+    _step_window, _Values = h.step_window, h.Values
     model = checker.model
     env = checker.env
     sched = checker.want_scheduler and model.is_mdp
@@ -80,9 +79,8 @@ def _until(left, right, bound, ctrl, nature, checker):
         scheduler=sched))
 
 
-def _path(path, ctrl, nature, checker):
-    from .checker import _dual, _Values
-
+def _path(path, ctrl, nature, checker, h):
+    _dual, _Values = h.dual, h.Values
     model = checker.model
     true = np.ones(model.n_states, bool)
     m = checker._mask
@@ -91,26 +89,26 @@ def _path(path, ctrl, nature, checker):
             model, m(path.operand), nature=nature, ctrl=ctrl,
             scheduler=checker.want_scheduler and model.is_mdp))
     if isinstance(path, A.Eventually):
-        return _until(true, m(path.operand), path.bound, ctrl, nature, checker)
+        return _until(true, m(path.operand), path.bound, ctrl, nature, checker, h)
     if isinstance(path, A.Until):
-        return _until(m(path.left), m(path.right), path.bound, ctrl, nature, checker)
+        return _until(m(path.left), m(path.right), path.bound, ctrl, nature, checker, h)
     fc, fn = _flip(ctrl), _flip(nature)
     if isinstance(path, A.Globally):
-        return _dual(_until(true, ~m(path.operand), path.bound, fc, fn, checker))
+        return _dual(_until(true, ~m(path.operand), path.bound, fc, fn, checker, h))
     if isinstance(path, A.WeakUntil):
         a, b = m(path.left), m(path.right)
-        return _dual(_until(a & ~b, ~a & ~b, path.bound, fc, fn, checker))
+        return _dual(_until(a & ~b, ~a & ~b, path.bound, fc, fn, checker, h))
     if isinstance(path, A.Release):
         a, b = m(path.left), m(path.right)
-        return _dual(_until(~a, ~b, path.bound, fc, fn, checker))
+        return _dual(_until(~a, ~b, path.bound, fc, fn, checker, h))
     raise UnsupportedError(f"'{path}' is not supported on interval models (use X, F, G, U, "
                            f"W or R, optionally step-bounded)")
 
 
-def _rewards(node, ctrl, nature, checker):
+def _rewards(node, ctrl, nature, checker, h):
     from .. import engine
-    from .checker import _reward_name, _steps
 
+    _reward_name, _steps = h.reward_name, h.steps
     model = checker.model
     path = node.path
     if node.steps:
