@@ -127,3 +127,31 @@ def test_cli_verify_and_synthesize_with_confidence(shared_dir, capsys):
     assert main(["adas", "verify", "--tables", str(tabs / "human_final"), "--confidence",
                  "2"]) == 2
     assert "confidence must lie strictly between 0 and 1" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_cli_robustness_plot(tmp_path, monkeypatch, capsys):
+    from mcadas.cli import main
+
+    monkeypatch.setenv("MCADAS_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "robustness.png"
+    assert main(["adas", "robustness", "--runs", "20,80", "--system", "human", "-o", str(out),
+                 "--json"]) == 0
+    j = json.loads(capsys.readouterr().out)
+    rows = j["rows"]
+    assert [r["runs"] for r in rows] == [20, 80]
+    for r in rows:
+        assert r["lower"] <= r["value"] <= r["upper"]
+    # four times the runs: a clearly narrower interval
+    w = [r["upper"] - r["lower"] for r in rows]
+    assert w[1] < 0.75 * w[0]
+    assert out.stat().st_size > 1000
+
+
+def test_cli_robustness_rejects_bad_input(capsys):
+    from mcadas.cli import main
+
+    assert main(["adas", "robustness", "--runs", "100,x"]) == 2
+    assert "comma-separated list of integers" in capsys.readouterr().err
+    assert main(["adas", "robustness", "-o", "fig.txt"]) == 2
+    assert "figures are written as .png" in capsys.readouterr().err

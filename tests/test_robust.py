@@ -398,3 +398,16 @@ def test_storm_reads_the_interval_drn_we_write(tmp_path):
     save_model(prism_test_model(), path)
     sm = stormpy.build_model_from_drn[stormpy.Interval](str(path))
     assert sm.nr_states == 4 and sm.nr_transitions == 5
+
+
+def test_acyclic_pass_lets_a_minimising_controller_stay_forever():
+    # state 0: choice 0 loops on 0 forever, choice 1 goes to the goal with [0.5, 1]
+    m = IntervalMdp.from_arrays(3, [0, 0, 1, 2], [0, 1, 1, 2, 3], [0, 1, 2, 1, 2],
+                                [1, 0.5, 0, 1, 1], [1, 1, 0.5, 1, 1], initial_states=[0])
+    goal = np.array([False, True, False])
+    assert R.robust_reachability_probabilities(m, goal, ctrl="min", nature="max",
+                                               env=ENV).values[0] == 0.0
+    r = R.robust_reachability_probabilities(m, goal, ctrl="max", nature="min", env=ENV,
+                                            scheduler=True)
+    assert r.values[0] == pytest.approx(0.5) and r.scheduler.choices[0] == 1
+    assert r.method.startswith("acyclic")

@@ -40,7 +40,7 @@ from .tables import Tables
 
 __all__ = ["clopper_pearson", "IntervalInfo", "interval_human_dtmc", "interval_adas_mdp",
            "RobustVerifyResult", "RobustSynthesisResult", "robust_verify", "robust_synthesize",
-           "robustness_curve", "CORRECTIONS"]
+           "robustness_curve", "plot_robustness", "CORRECTIONS"]
 
 #: multiple-testing corrections over the table rows a scenario uses
 CORRECTIONS = ("bonferroni", "none")
@@ -217,7 +217,7 @@ def robust_verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]
     t0 = time.perf_counter()
     text = resolve(prop, system="human", scenario=scenario)
     node = for_human(parse_property(text))
-    nominal = verify(scenario, tables, node, env=env)
+    nominal = verify(scenario, tables, node, env=env, lc_decimals=None)
     model, info = interval_human_dtmc(scenario, tables, confidence=confidence,
                                       correction=correction, runs=runs)
     lo = _api().check(model, _prob_query(node, "min"), env=env)
@@ -280,7 +280,8 @@ def robust_synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F
     from .synthesis import synthesize
 
     t0 = time.perf_counter()
-    nominal = synthesize(scenario, tables, prop, interventions, human_tables, env=env)
+    nominal = synthesize(scenario, tables, prop, interventions, human_tables, env=env,
+                         lc_decimals=None)
     node = parse_property(nominal.property)
     opt = node.opt
     worse = "max" if opt == "min" else "min"
@@ -346,12 +347,17 @@ def robustness_curve(scenario: Scenario, *, runs=(100, 400, 1600), confidence: f
     """Nominal value and robust bounds against the number of simulation runs per table row,
     with mcadas's own simulated tables (one row per (system, runs))."""
     from .tablegen import simulated_tables
-    from .tables import ADAS_GAINS
+    from .tables import ADAS_GAINS, HUMAN_GAINS
+
+    from ..progress import Progress
 
     out = []
+    bar = Progress(len(runs), "robustness (tables, checks)", enabled=progress)
     for n in runs:
-        tables = simulated_tables(runs=int(n), seed=seed, gains=ADAS_GAINS,
+        gains = ADAS_GAINS if "adas" in systems else HUMAN_GAINS
+        tables = simulated_tables(runs=int(n), seed=seed, gains=gains,
                                   cache_dir=cache_dir, progress=progress)
+        bar.update()
         if "human" in systems:
             r = robust_verify(scenario, tables, prop_human, confidence=confidence,
                               correction=correction, env=env)
@@ -365,3 +371,50 @@ def robustness_curve(scenario: Scenario, *, runs=(100, 400, 1600), confidence: f
                         "lower": r.best_case, "upper": r.robust_value,
                         "nominal_worst": r.nominal_worst, "rows_used": r.info.rows_used})
     return out
+
+
+def plot_robustness(rows, scenario, *, path=None, confidence=None, dpi: int = 120):
+    """Nominal value and robust bounds against the runs per table row (from
+    :func:`robustness_curve`), one line per system with a shaded band; log-scaled runs."""
+    from .plots import PlotUnavailable
+
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise PlotUnavailable("matplotlib is not installed; install it with "
+                              "pip install 'mcadas[plot]' to draw figures") from None
+    fig = Figure(figsize=(6.4, 4.2))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    colours = {"human": "#d62728", "adas": "#1f77b4"}
+    names = {"human": "human alone, P(F crash)", "adas": "with the optimal ADAS, Pmin(F crash)"}
+    for system in ("human", "adas"):
+        rs = [r for r in rows if r["system"] == system]
+        if not rs:
+            continue
+        x = np.array([r["runs"] for r in rs], float)
+        v = np.array([r["value"] for r in rs])
+        lo = np.array([r["lower"] for r in rs])
+        hi = np.array([r["upper"] for r in rs])
+        c = colours[system]
+        ax.fill_between(x, lo, hi, color=c, alpha=0.18, linewidth=0)
+        ax.plot(x, v, "o-", color=c, label=names[system] + " (nominal)")
+        ax.plot(x, lo, "--", color=c, linewidth=0.9)
+        ax.plot(x, hi, "--", color=c, linewidth=0.9,
+                label=("robust bounds" if system == "adas" else None))
+    ax.set_xscale("log")
+    ax.minorticks_off()
+    xs = sorted({r["runs"] for r in rows})
+    ax.set_xticks(xs)
+    ax.set_xticklabels([str(int(v)) for v in xs])
+    ax.set_xlabel("simulation runs per lane-change table row")
+    ax.set_ylabel("crash probability")
+    conf = "" if confidence is None else f", {confidence:g} joint confidence"
+    ax.set_title(f"How sure the crash probabilities are: {scenario}{conf}", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=dpi)
+    return fig

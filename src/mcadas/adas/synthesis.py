@@ -233,7 +233,7 @@ def _check_inputs(scenario, tables):
 
 
 def verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]", *,
-           end_absorbing: bool = False, env=None) -> VerifyResult:
+           end_absorbing: bool = False, env=None, lc_decimals: int | None = 2) -> VerifyResult:
     """Check a property of the human driver alone (the DTMC M_h of SPEC.md section 5).
 
     Parameters
@@ -249,6 +249,9 @@ def verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]", *,
         Make ``x = length`` absorbing (see :func:`~mcadas.adas.build_human_dtmc`).
     env : SolverEnv, optional
         Solver settings.
+    lc_decimals : int or None
+        Rounding of the lane-change branch probabilities (see
+        :func:`~mcadas.adas.build_human_dtmc`; ``None``: the table values exactly).
 
     Returns
     -------
@@ -258,7 +261,8 @@ def verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]", *,
     text = resolve(prop, system="human", scenario=scenario)
     node = for_human(parse_property(text))
     t0 = time.perf_counter()
-    model = build_human_dtmc(scenario, tables, end_absorbing=end_absorbing)
+    model = build_human_dtmc(scenario, tables, end_absorbing=end_absorbing,
+                             lc_decimals=lc_decimals)
     t1 = time.perf_counter()
     r = _api().check(model, node, env=env)
     t2 = time.perf_counter()
@@ -269,7 +273,8 @@ def verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]", *,
 
 def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]",
                interventions: Interventions | None = None, human_tables: Tables | None = None,
-               *, human: bool = True, env=None) -> SynthesisResult:
+               *, human: bool = True, env=None,
+               lc_decimals: int | None = 2) -> SynthesisResult:
     """Synthesise the optimal ADAS for a scenario: build, check, extract the policy.
 
     Parameters
@@ -289,6 +294,8 @@ def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]
     human : bool
         Compute the human comparison value (default True).
     env : SolverEnv, optional
+    lc_decimals : int or None
+        Rounding of the lane-change branch probabilities (``None``: exact table values).
 
     Returns
     -------
@@ -311,7 +318,7 @@ def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]
             f"synthesis needs a Pmin=? or Pmax=? query, got {text!r} (e.g. 'Pmin=? [F crash]' "
             f"or 'Pmax=? [F x=500 & t<21]')")
     t0 = time.perf_counter()
-    model = build_adas_mdp(scenario, tables, iv)
+    model = build_adas_mdp(scenario, tables, iv, lc_decimals=lc_decimals)
     t1 = time.perf_counter()
     r = _api().check(model, node, env=env, scheduler=True)
     policy = Policy.from_result(model, r)
@@ -321,7 +328,7 @@ def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]
     hs = 0.0
     ht = human_tables if human_tables is not None else tables
     if human:
-        vr = verify(scenario, ht, for_human(node), env=env)
+        vr = verify(scenario, ht, for_human(node), env=env, lc_decimals=lc_decimals)
         hr, hm, hv, hs = vr.result, vr.model, vr.value, vr.time_s
     return SynthesisResult(scenario, r.property, iv, float(r.value), hv, r, hr, model, hm,
                            policy, t1 - t0, t2 - t1, hs, getattr(tables, "source", ""),

@@ -87,6 +87,26 @@ def register(adas_parser, sub) -> None:
     _confidence_args(s)
     s.set_defaults(func=cmd_synthesize)
 
+    # ---- robustness
+    r = sub.add_parser("robustness", help="how the crash-probability intervals shrink with "
+                                          "more simulation runs",
+                       description="Simulate mcadas's own lane-change tables with several run "
+                                   "counts and plot the nominal crash probability and its "
+                                   "robust bounds against the runs, for the human and the "
+                                   "ADAS (docs/robust-verification.md).")
+    _scenario_args(r)
+    r.add_argument("--runs", default="100,400,1600", metavar="LIST",
+                   help="comma-separated runs per table row (default 100,400,1600)")
+    r.add_argument("--confidence", type=float, default=0.95, metavar="C",
+                   help="joint confidence of the intervals (default 0.95)")
+    r.add_argument("--correction", choices=["bonferroni", "none"], default="bonferroni")
+    r.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
+    r.add_argument("--system", choices=["human", "adas", "both"], default="both")
+    r.add_argument("-o", "--output", metavar="FIGURE.png", default=None,
+                   help="draw the figure there (.png, .pdf or .svg)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.set_defaults(func=cmd_robustness)
+
     # ---- simulate
     m = sub.add_parser("simulate", help="sample runs of the human alone and with the ADAS",
                        description="Sample runs of the human DTMC and of the human+ADAS MDP "
@@ -329,6 +349,46 @@ def _robust_synthesize(args, sc, tables, iv, human_tables) -> int:
     print(f"human alone: {_fmt(n.human_value)}")
     if args.policy:
         print(f"policy table (nominal) written to {args.policy}")
+    return 0
+
+
+def cmd_robustness(args) -> int:
+    from ..adas.robust import plot_robustness, robustness_curve
+
+    sc = _scenario(args)
+    try:
+        runs = [int(t) for t in args.runs.split(",") if t.strip()]
+    except ValueError:
+        raise UserError(f"--runs must be a comma-separated list of integers, got "
+                        f"{args.runs!r}") from None
+    if not runs or min(runs) < 1:
+        raise UserError(f"--runs needs positive run counts, got {args.runs!r}")
+    if args.output is not None and Path(args.output).suffix.lower() not in (".png", ".pdf",
+                                                                             ".svg"):
+        raise UserError(f"{args.output}: figures are written as .png, .pdf or .svg")
+    if not (0 < args.confidence < 1):
+        raise UserError(f"confidence must lie strictly between 0 and 1, got "
+                        f"{args.confidence}")
+    systems = ("human", "adas") if args.system == "both" else (args.system,)
+    rows = robustness_curve(sc, runs=runs, confidence=args.confidence,
+                            correction=args.correction, seed=args.seed, systems=systems)
+    if args.output is not None:
+        try:
+            plot_robustness(rows, sc, path=args.output, confidence=args.confidence)
+        except OSError as e:
+            raise UserError(f"{args.output}: cannot write the figure "
+                            f"({e.strerror or e})") from None
+    if args.json:
+        print(json.dumps({"scenario": list(sc.as_tuple()), "confidence": args.confidence,
+                          "correction": args.correction, "rows": rows,
+                          "figure": args.output}))
+        return 0
+    print(f"scenario {sc}, joint confidence {args.confidence:g} ({args.correction})")
+    for r in rows:
+        print(f"  {r['system']:5s} runs {r['runs']:6d}: {_fmt(r['value'])} in "
+              f"[{_fmt(r['lower'])}, {_fmt(r['upper'])}] ({r['rows_used']} table rows)")
+    if args.output is not None:
+        print(f"figure: {args.output}")
     return 0
 
 

@@ -194,14 +194,19 @@ class RobustBellman:
         wide &= self.budget > 0
         self.L = sp.csr_matrix((lo, ind, np.concatenate([[0], np.cumsum(deg)])),
                                shape=(n_rows, P.shape[1]))
-        # interval rows grouped by degree: dense (k x d) blocks
+        self._entry_row = own
+        # interval rows grouped by degree: dense (d x k) blocks, with work buffers
         self.groups = []
+        self._work = []
         wide_rows = np.flatnonzero(wide)
         starts = np.concatenate([[0], np.cumsum(deg)])
         for d in np.unique(deg[wide_rows]):
             rr = wide_rows[deg[wide_rows] == d]
-            pos = starts[rr][:, None] + np.arange(d)[None, :]
-            self.groups.append((rr, ind[pos], width[pos], self.budget[rr]))
+            pos = starts[rr][None, :] + np.arange(d)[:, None]      # d x k, contiguous rows
+            self.groups.append((rr, np.ascontiguousarray(ind[pos]),
+                                np.ascontiguousarray(width[pos]), self.budget[rr]))
+            self._work.append((np.empty((d, rr.size)), np.empty((d, rr.size)),
+                               np.empty(rr.size, bool), np.empty(rr.size), np.empty(rr.size)))
         self.n_interval_rows = int(wide_rows.size)
         # row -> state reduction (rows are sorted by state)
         rs = model.row_state[rows]
@@ -211,34 +216,42 @@ class RobustBellman:
         self.row_owner = np.cumsum(first) - 1 if rs.size else np.zeros(0, np.int64)
 
     # ---------------------------------------------------------------- evaluation
-    def q(self, x: np.ndarray, *, want_p: bool = False):
-        """Row values; with ``want_p`` also nature's extra mass per (group, entry)."""
-        out = self.L @ x + self.b
+    def q(self, x: np.ndarray, *, want_p: bool = False, a: int = 0, b: int | None = None):
+        """Row values of rows ``a:b`` (all by default); with ``want_p`` also nature's extra
+        mass per (group, entry) (full evaluation only)."""
+        b = self.n_rows if b is None else b
+        L = self.L
+        e0, e1 = int(L.indptr[a]), int(L.indptr[b])
+        if a == 0 and b == self.n_rows:
+            out = L @ x + self.b
+        else:
+            out = np.bincount(self._entry_row[e0:e1] - a,
+                              weights=L.data[e0:e1] * x[L.indices[e0:e1]],
+                              minlength=b - a) + self.b[a:b]
         extras = []
         desc = self.nature == "max"
-        for rr, cols, W, budget in self.groups:
-            V = x[cols]
-            d = cols.shape[1]
-            if d == 2:
-                v0, v1 = V[:, 0], V[:, 1]
-                first0 = (v0 >= v1) if desc else (v0 <= v1)
-                w_first = np.where(first0, W[:, 0], W[:, 1])
-                w_second = np.where(first0, W[:, 1], W[:, 0])
-                a1 = np.minimum(budget, w_first)
-                a2 = np.clip(np.minimum(budget - a1, w_second), 0.0, None)
-                A = np.empty_like(W)
-                A[:, 0] = np.where(first0, a1, a2)
-                A[:, 1] = np.where(first0, a2, a1)
-                out[rr] += A[:, 0] * v0 + A[:, 1] * v1
+        for (rr, cols, W, budget), (Vb, Bb, cb, tb, sb) in zip(self.groups, self._work):
+            if a or b != self.n_rows:
+                g0, g1 = np.searchsorted(rr, [a, b])
+                if g0 == g1:
+                    continue
             else:
-                order = np.argsort(-V if desc else V, axis=1, kind="stable")
-                Ws = np.take_along_axis(W, order, axis=1)
-                before = np.cumsum(Ws, axis=1) - Ws
-                As = np.clip(np.minimum(budget[:, None] - before, Ws), 0.0, None)
-                out[rr] += (As * np.take_along_axis(V, order, axis=1)).sum(axis=1)
-                if want_p:
-                    A = np.empty_like(As)
-                    np.put_along_axis(A, order, As, axis=1)
+                g0, g1 = 0, rr.size
+            sl = slice(g0, g1)
+            V = Vb[:, sl]
+            np.take(x, cols[:, sl], out=V)
+            A = _greedy(V, W[:, sl], budget[sl], desc, (Bb[:, sl], cb[sl], tb[sl]))
+            if want_p:
+                A = A.copy()
+            acc = sb[sl]
+            np.multiply(A[0], V[0], out=acc)
+            for i in range(1, V.shape[0]):
+                np.multiply(A[i], V[i], out=tb[sl])
+                acc += tb[sl]
+            if g0 == 0 and g1 == rr.size and rr.size == out.size:
+                out += acc                      # every row is an interval row, in order
+            else:
+                out[rr[sl] - a] += acc
             if want_p:
                 extras.append(A)
         return (out, extras) if want_p else out
@@ -269,9 +282,61 @@ class RobustBellman:
         data = self.L.data.copy()
         indptr = self.L.indptr
         for (rr, cols, W, budget), A in zip(self.groups, extras):
-            pos = indptr[rr][:, None] + np.arange(cols.shape[1])[None, :]
+            pos = indptr[rr][None, :] + np.arange(cols.shape[0])[:, None]
             data[pos] += A
         return sp.csr_matrix((data, self.L.indices.copy(), indptr.copy()), shape=self.L.shape)
+
+
+#: rows with at most this many successors use pairwise comparisons instead of a sort
+_PAIRWISE_MAX = 8
+
+
+def _greedy(V, W, budget, desc, work=None):
+    """Nature's extra mass per entry of a (d x k) block (entry position x row): lower bounds
+    are already given; the remaining ``budget`` goes to the entries in order of value
+    (highest first when ``desc``), each up to its width ``W``; ties go to the lower position.
+
+    For small d the mass placed *before* each entry is a sum over the d(d-1)/2 pairwise
+    comparisons (contiguous column operations, no sort); larger blocks sort.  ``work`` =
+    (d x k float, k bool, k float) buffers avoid fresh allocations (page faults dominate
+    otherwise); the result is written into the first one."""
+    d, k = V.shape
+    if work is None:
+        work = (np.empty((d, k)), np.empty(k, bool), np.empty(k))
+    if d == 2:
+        # closed form: the preferred successor takes min(budget, its width), the other
+        # takes what is left up to its width
+        A, c, tmp = work
+        (np.greater_equal if desc else np.less_equal)(V[0], V[1], out=c)
+        np.minimum(budget, W[0], out=A[0])          # entry 0 first
+        np.subtract(budget, W[1], out=tmp)          # entry 1 first: 0 gets the rest
+        np.clip(tmp, 0.0, W[0], out=tmp)
+        np.copyto(A[0], tmp, where=~c)
+        np.subtract(budget, A[0], out=A[1])
+        np.clip(A[1], 0.0, W[1], out=A[1])
+        return A
+    if d <= _PAIRWISE_MAX:
+        before, c, tmp = work
+        before[...] = 0.0
+        cmp = np.greater_equal if desc else np.less_equal
+        for i in range(d):
+            for j in range(i + 1, d):
+                cmp(V[i], V[j], out=c)                  # i goes first (ties too)
+                np.multiply(W[i], c, out=tmp)
+                before[j] += tmp
+                np.logical_not(c, out=c)
+                np.multiply(W[j], c, out=tmp)
+                before[i] += tmp
+        np.subtract(budget, before, out=before)
+        np.minimum(before, W, out=before)
+        return np.maximum(before, 0.0, out=before)
+    order = np.argsort(-V if desc else V, axis=0, kind="stable")
+    Ws = np.take_along_axis(W, order, axis=0)
+    prev = np.cumsum(Ws, axis=0) - Ws
+    As = np.clip(np.minimum(budget[None, :] - prev, Ws), 0.0, None)
+    A = np.empty_like(As)
+    np.put_along_axis(A, order, As, axis=0)
+    return A
 
 
 def _entry_positions(P, rows):
@@ -352,7 +417,8 @@ def _self_loop_ok(model, rows):
 
 
 def _acyclic_solve(model, rows, maybe, x, nature, ctrl, b, layer, entry_mask=None):
-    """One backward pass over the layers (exact up to rounding).  Point self-loops of
+    """One backward pass over the layers (exact up to rounding), with one operator whose
+    rows are sorted by layer, evaluated a layer's slice at a time.  Point self-loops of
     probability c are divided out: x = rest / (1 - c); rows that only loop are worth 0 and
     never chosen by a maximising controller."""
     P = model.upper
@@ -368,43 +434,49 @@ def _acyclic_solve(model, rows, maybe, x, nature, ctrl, b, layer, entry_mask=Non
     self_e = P.indices[pos] == own
     nr = np.repeat(np.arange(rows_sorted.size), np.diff(P.indptr)[rows_sorted])
     c_self = np.bincount(nr[self_e], weights=lo_t[pos][self_e], minlength=rows_sorted.size)
+    op = RobustBellman(model, rows_sorted, nature, None, b_sorted, entry_mask)
+    den = 1.0 - c_self
+    dead_all = c_self >= 1.0 - 1e-15
     x = x.copy()
+    x[op.states] = 0.0                   # the self-loop parts are divided out below
     choice_rows = np.full(model.n_states, -1, np.int64)
+    st_bounds = np.searchsorted(op.starts, bounds)
     bad = -np.inf if ctrl != "min" else np.inf
+    red_f = None if ctrl is None else (np.maximum if ctrl == "max" else np.minimum)
     for L in range(len(bounds) - 1):
         a, bb = int(bounds[L]), int(bounds[L + 1])
         if a == bb:
             continue
-        rr = rows_sorted[a:bb]
-        op = RobustBellman(model, rr, nature, None, b_sorted[a:bb], entry_mask)
-        st = rs_all[rr]
-        x[st] = 0.0                       # the self-loop part is divided out below
-        q = op.q(x)
-        c = c_self[a:bb]
-        dead = c >= 1.0 - 1e-15
+        q = op.q(x, a=a, b=bb)
+        dead = dead_all[a:bb]
         with np.errstate(divide="ignore", invalid="ignore"):
-            val = np.where(dead, 0.0, q / np.where(dead, 1.0, 1.0 - c))
-        starts = op.starts
-        states = op.states
-        if ctrl is None:
+            val = np.where(dead, 0.0, q / np.where(dead, 1.0, den[a:bb]))
+        s0, s1 = int(st_bounds[L]), int(st_bounds[L + 1])
+        starts = op.starts[s0:s1] - a
+        states = op.states[s0:s1]
+        if red_f is None:
             x[states] = val[starts]
-            choice_rows[states] = rr[starts]
+            choice_rows[states] = rows_sorted[a + starts]
             continue
-        v2 = np.where(dead, bad, val)
-        f = np.maximum if ctrl == "max" else np.minimum
-        red = f.reduceat(v2, starts)
-        red = np.where(np.isinf(red), 0.0, red)
+        if ctrl == "min":
+            # staying forever in a state is worth 0 (no reward) to a minimiser
+            v2 = np.where(dead, np.where(b_sorted[a:bb] > 0, np.inf, 0.0), val)
+        else:
+            v2 = np.where(dead, bad, val)
+        red = red_f.reduceat(v2, starts)
+        red = np.where(np.isinf(red) & (red < 0), 0.0, red)
         x[states] = red
-        good = ~dead & (v2 == red[op.row_owner])
-        idx = np.where(good, np.arange(rr.size), rr.size)
+        owner = op.row_owner[a:bb] - s0
+        good = (~dead | (ctrl == "min")) & (v2 == red[owner])
+        idx = np.where(good, np.arange(bb - a), bb - a)
         first = np.minimum.reduceat(idx, starts)
-        first = np.where(first >= rr.size, starts, first)
-        choice_rows[states] = rr[first]
+        first = np.where(first >= bb - a, starts, first)
+        choice_rows[states] = rows_sorted[a + first]
     return x, choice_rows
 
 
 def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
-           allowed_rows=None, entry_mask=None):
+           allowed_rows=None, entry_mask=None, layer=None):
     """Values on ``maybe`` with ``known`` elsewhere.  Returns (x, l, u, accuracy, method,
     iterations, controller rows)."""
     n = model.n_states
@@ -417,15 +489,15 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
     base = np.where(maybe, 0.0, known).astype(float)
     if not maybe.any():
         return base, base, base, "exact", "precomputation", 0, np.full(n, -1, np.int64)
-    if env.method in ("auto", "acyclic", "topological") and _self_loop_ok(model, rows):
+    if layer is None and env.method in ("auto", "acyclic", "topological") and \
+            _self_loop_ok(model, rows):
         layer = _acyclic_layers(model, rows, maybe)
-        if layer is not None:
-            x, ch = _acyclic_solve(model, rows, maybe, base, nature, ctrl, b, layer,
-                                   entry_mask)
-            return x, x, x, "exact", "acyclic (robust)", int(layer.max()) + 1, ch
-        if env.method == "acyclic":
-            raise UnsupportedError("the acyclic method needs a model whose only cycles are "
-                                   "self-loops")
+    if layer is not None:
+        x, ch = _acyclic_solve(model, rows, maybe, base, nature, ctrl, b, layer, entry_mask)
+        return x, x, x, "exact", "acyclic (robust)", int(layer.max()) + 1, ch
+    if env.method == "acyclic":
+        raise UnsupportedError("the acyclic method needs a model whose only cycles are "
+                               "self-loops (with point probabilities)")
     op = RobustBellman(model, rows, nature, ctrl, b, entry_mask)
     states = op.states
     eps, rel = env.precision, env.relative
@@ -478,7 +550,7 @@ def _certify(op, lo, states, eps, rel, rounds=200):
     """Find u >= lo with Phi(u) <= u (then u bounds the least fixpoint from above) from
     guesses lo + delta, iterating u <- Phi(u) while the check fails."""
     xs = lo[states]
-    kmax = max((g[1].shape[1] for g in op.groups), default=1)
+    kmax = max((g[1].shape[0] for g in op.groups), default=1)
     kmax = max(kmax, int(np.diff(op.L.indptr).max(initial=1)))
     for frac in (0.25, 0.05, 0.01):
         delta = (eps * np.abs(xs) if rel else np.full_like(xs, eps)) * frac
@@ -546,15 +618,22 @@ def robust_until_probabilities(model, phi, psi, *, nature: str, ctrl: str | None
     psi = _mask(model, psi, "psi")
     cr = ctrl != "min"
     nr_ = nature == "max"
-    no = robust_prob0(model, phi, psi, ctrl_reach=cr, nature_reach=nr_)
-    rows = np.flatnonzero((phi & ~psi & ~no)[model.row_state])
-    if _self_loop_ok(model, rows) and env.method in ("auto", "acyclic", "topological") and \
-            _acyclic_layers(model, rows, phi & ~psi & ~no) is not None:
-        yes = psi                     # the backward pass is exact without Prob1
+    layer = None
+    if env.method in ("auto", "acyclic", "topological"):
+        und = phi & ~psi
+        rows = np.flatnonzero(und[model.row_state])
+        if _self_loop_ok(model, rows):
+            layer = _acyclic_layers(model, rows, und)
+    if layer is not None:
+        # acyclic apart from point self-loops: the backward pass is exact without the graph
+        # precomputations (a state that cannot reach psi simply gets 0)
+        no, yes = ~phi & ~psi, psi
     else:
+        no = robust_prob0(model, phi, psi, ctrl_reach=cr, nature_reach=nr_)
         yes = robust_prob1(model, phi, psi, ctrl_reach=cr, nature_reach=nr_, no=no)
     maybe = ~(yes | no)
-    x, l, u, acc, meth, it, ch = _solve(model, maybe, yes.astype(float), nature, ctrl, env)
+    x, l, u, acc, meth, it, ch = _solve(model, maybe, yes.astype(float), nature, ctrl, env,
+                                        layer=layer)
     x, l, u = np.clip(x, 0, 1), np.clip(l, 0, 1), np.clip(u, 0, 1)
     sched = None
     if scheduler and model.is_mdp:

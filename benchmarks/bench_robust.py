@@ -1,0 +1,95 @@
+"""Robust verification speed (issue 14).
+
+1. One robust Bellman step (controller min over rows, nature max over each row's interval
+   polytope: the vectorised sort-by-value greedy) against one nominal Bellman step (sparse
+   product + min per state) on the same matrix: the headline ADAS interval MDP, and a synthetic
+   interval MDP in which every row is an interval row (3 successors each, the worst case for
+   the greedy).  Target: robust within 3x of nominal.
+2. The headline robust synthesis: Pminmax=? [F crash] on the interval ADAS MDP of the headline
+   scenario (published tables, 95% joint confidence), build and check timed separately.
+3. The largest case of SPEC.md section 9: (3,21,19,68), 448,145 states nominally.
+
+Run: ``PYTHONPATH=src python benchmarks/bench_robust.py [--quick]`` (``--quick`` skips 3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from _common import DEFAULT_TABLES, best_of
+
+import mcadas
+from mcadas.adas import Scenario, load_tables
+from mcadas.adas.robust import interval_adas_mdp
+from mcadas.engine.robust import RobustBellman
+from mcadas.engine.system import Bellman, make_system
+from mcadas.models import IntervalMdp
+
+
+def step_ratio(imdp, label, repeat=20):
+    n = imdp.n_states
+    rows = np.arange(imdp.n_choices)
+    x = np.random.default_rng(0).random(n)
+    robust = RobustBellman(imdp, rows, "max", "min")
+    nominal = Bellman(make_system(imdp.nominal(), np.ones(n, bool), np.zeros(n)), "min")
+    t_nom, _ = best_of(lambda: nominal(x), repeat)
+    t_rob, _ = best_of(lambda: robust(x), repeat)
+    print(f"{label}: {n} states, {imdp.n_choices} rows ({robust.n_interval_rows} interval "
+          f"rows), {imdp.n_transitions} transitions")
+    print(f"  nominal Bellman step {t_nom * 1e3:8.2f} ms   robust step {t_rob * 1e3:8.2f} ms   "
+          f"ratio {t_rob / t_nom:.2f}x (target <= 3x)")
+    return t_rob / t_nom
+
+
+def synthetic(n=200_000, seed=1):
+    rng = np.random.default_rng(seed)
+    R = n
+    d = 3
+    rows = np.repeat(np.arange(R), d)
+    # three distinct successors per row at random places
+    cols = ((rng.integers(0, n, size=R)[:, None] + np.array([0, 1, 2])[None, :]
+             * rng.integers(1, n // 3, size=R)[:, None]) % n).ravel()
+    p = rng.dirichlet(np.ones(d), size=R).ravel()
+    lo = p * 0.8
+    up = np.minimum(1.0, p * 1.2)
+    return IntervalMdp.from_arrays(n, np.arange(R), rows, cols, lo, up, initial_states=[0])
+
+
+def robust_case(sc, tables, label):
+    t0 = time.perf_counter()
+    m, info = interval_adas_mdp(sc, tables, confidence=0.95)
+    t_build = time.perf_counter() - t0
+    r = mcadas.check(m, "Pminmax=? [F crash]")
+    nom_t0 = time.perf_counter()
+    nominal = mcadas.adas.build_adas_mdp(sc, tables)
+    nb = time.perf_counter() - nom_t0
+    rn = mcadas.check(nominal, "Pmin=? [F crash]")
+    print(f"{label} {sc}: interval MDP {m.n_states} states, {m.n_choices} choices, "
+          f"{m.n_transitions} transitions, {info.rows_used} table rows")
+    print(f"  build {t_build:.2f} s, robust check Pminmax {r.time_s:.3f} s "
+          f"({r.method}, {r.accuracy}): {r.value:.6f}")
+    print(f"  nominal: build {nb:.2f} s, check Pmin {rn.time_s:.3f} s: {rn.value:.6f}")
+    return r
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    tables = load_tables(DEFAULT_TABLES / "adas_v5")
+    head = Scenario("average", 25, 15, 50)
+    m, _ = interval_adas_mdp(head, tables, confidence=0.95)
+    step_ratio(m, "headline ADAS interval MDP")
+    step_ratio(synthetic(), "synthetic: every row an interval row")
+    robust_case(head, tables, "headline")
+    if not args.quick:
+        robust_case(Scenario("cautious", 21, 19, 68), tables, "largest")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
