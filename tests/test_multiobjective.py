@@ -390,7 +390,8 @@ def test_cli_adas_pareto(tmp_path, shared_dir_module, capsys):
 # ----------------------------------------------------------------------------- Storm
 STORM_QUERIES = ['multi(Pmax=? [F "goal"], Pmin=? [F "b"])',
                  'multi(Pmax=? [F "goal"], Pmax=? [F "b"])',
-                 'multi(Pmax=? ["a" U "goal"], Pmin=? [F<=4 "b"])']
+                 'multi(Pmax=? ["a" U "goal"], Pmin=? [F<=4 "b"])',
+                 'multi(Pmax=? [F "goal"], Rmin=? [C])']
 
 
 def _dominated_distance(points, x, sign):
@@ -417,13 +418,24 @@ def test_random_fronts_bracket_storm_exact(seed, query, tmp_path):
     path.write_text(rm.drn)
     sm = storm_build_drn(path, exact=True)
     prop = stormpy.parse_properties(query)[0]
-    r = mcadas.check(rm.model, query, precision=1e-4)
+    try:
+        r = mcadas.check(rm.model, query, precision=1e-4)
+    except UnsupportedError as e:
+        r = e
     try:
         sr = stormpy.model_checking(sm, prop, environment=storm_environment(True))
     except RuntimeError as e:
+        if "no Pareto optimal scheduler that yields finite reward" in str(e):
+            # both refuse: every scheduler makes the minimised total reward infinite
+            assert isinstance(r, UnsupportedError) and "finite" in str(r)
+            return
         # Storm refuses objectives decided in the initial state ("trivial case"); then the
-        # objective is 1 for every scheduler and our front must say so
+        # objective is 1 for every scheduler and our front must say so (or we refuse for
+        # the reason above, which Storm did not get to)
         assert "trivial" in str(e), e
+        if isinstance(r, UnsupportedError):
+            assert "finite" in str(r)
+            return
         init = int(rm.model.initial_states[0])
         hit = [i for i, lab in enumerate(['"goal"', '"b"']) if lab in query
                and rm.model.labels[lab.strip('"')][init]]
