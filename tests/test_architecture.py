@@ -50,6 +50,8 @@ ALLOWED = {
     # assertions for users' test suites: the facade and the language, never the domain
     "mcadas.testing": {"mcadas.testing", "mcadas.api", "mcadas.pctl", "mcadas.results",
                        "mcadas.models", "mcadas.errors"},
+    "mcadas.prism": {"mcadas.prism", "mcadas.pctl", "mcadas.models", "mcadas.errors",
+                     "mcadas.progress"},
     "mcadas.errors": set(),
     "mcadas.progress": set(),
 }
@@ -79,10 +81,11 @@ def test_layering(module, path):
         assert not bad, f"model builder {module} imports {bad}"
 
 
-def test_lark_only_in_the_parser():
+def test_lark_only_in_the_parsers():
+    """lark is imported only by the two parser modules: properties and PRISM models."""
     users = [m for m, p in _modules() if any(i.split(".")[0] == "lark"
                                              for i in _imports(p, m))]
-    assert users == ["mcadas.pctl.parser"]
+    assert users == ["mcadas.pctl.parser", "mcadas.prism.parser"]
 
 
 @pytest.mark.parametrize("module,path", list(_modules()), ids=lambda x: str(x))

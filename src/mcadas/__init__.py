@@ -3,15 +3,17 @@ driver assistance systems built on an ACT-R model of the human driver."""
 
 __version__ = "0.1.0"
 
-from .errors import (FormatError, McadasError, MissingDependencyError, ModelError,
+from .errors import (FormatError, McadasError, MissingDependencyError, ModelError, PrismError,
+                     PrismSyntaxError,
                      NotConvergedError, NumericalError, PropertyError, PropertySyntaxError,
                      UnknownNameError, UnsupportedError, UserError)
 from .models import Dtmc, IntervalDtmc, IntervalMdp, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
 from .engine import SolverEnv
 from .results import CheckResult
-from .api import check, check_all, check_many, example_path, load_model
+from .api import check, check_all, check_many, example_path, load_model, parse_prism
 
 __all__ = ["CheckResult", "SolverEnv", "check", "check_all", "check_many", "example_path", "load_model",
+           "parse_prism", "PrismError", "PrismSyntaxError",
            "Dtmc", "FormatError", "IntervalDtmc", "IntervalMdp", "Mdp", "McadasError",
            "MissingDependencyError", "ModelBuilder", "ModelError",
            "NotConvergedError", "NumericalError", "PropertyError", "PropertySyntaxError",

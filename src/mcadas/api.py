@@ -14,13 +14,58 @@ import os
 from pathlib import Path
 
 from .engine.env import SolverEnv, resolve_env
-from .models.io import example_path, load_model
+from .models.io import example_path
+from .models.io import load_model as _load_explicit
 from .pctl import ast as A
 from .pctl.checker import Checker
 from .pctl.parser import parse_properties, parse_property
 from .results import CheckResult
 
-__all__ = ["check", "check_all", "check_many", "load_model", "example_path"]
+__all__ = ["check", "check_all", "check_many", "load_model", "example_path", "parse_prism"]
+
+
+def parse_prism(text: str, *, source: str = "model"):
+    """Parse PRISM-language text into a :class:`mcadas.prism.Program` (see
+    :func:`mcadas.prism.parse_prism`)."""
+    from .prism import parse_prism as _parse
+    return _parse(text, source=source)
+
+
+def load_model(path, *, constants: dict | None = None, **kw):
+    """Load a model file: PRISM language (``.prism``, ``.pm``, ``.nm``, built natively with
+    ``constants``), ``.npz``, PRISM explicit ``.tra`` or Storm ``.drn``.
+
+    Keyword arguments go to :func:`mcadas.prism.load_prism` (``fix_deadlocks``,
+    ``valuations``, ``progress``) or :func:`mcadas.models.io.load_model`.
+
+    >>> import mcadas
+    >>> m = mcadas.load_model(mcadas.example_path("die"))
+    >>> m.n_states
+    13
+    """
+    from .prism import is_prism_path, load_prism
+    if is_prism_path(path):
+        return load_prism(path, constants, **kw)
+    if constants:
+        from .errors import UserError
+        raise UserError(f"{path}: constants can only be given for PRISM-language models "
+                        f"(.prism, .pm, .nm)")
+    return _load_explicit(path, **kw)
+
+
+def _with_model_symbols(model, node, constants):
+    """Expand the model's formulas in a property and add the model's constants (PRISM)."""
+    from .prism import model_symbols
+    mconsts, formulas = model_symbols(model)
+    if formulas:
+        for _ in range(len(formulas) + 1):
+            new = A.substitute(node, formulas)
+            if new == node:
+                break
+            node = new
+    if mconsts:
+        constants = {**mconsts, **(constants or {})}
+    return node, constants
 
 
 def _model(model_or_path):
@@ -66,6 +111,7 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
     model = _model(model_or_path)
     node = parse_property(prop) if isinstance(prop, str) else prop
     text = str(node)
+    node, constants = _with_model_symbols(model, node, constants)
     if constants:
         node = A.substitute(node, constants)
     r = Checker(model, constants=constants, env=_env(env, method, precision, relative),
@@ -98,6 +144,10 @@ def check_many(model_or_path, properties, *, constants: dict | None = None,
     model = _model(model_or_path)
     nodes = [parse_property(p) if isinstance(p, str) else p for p in properties]
     texts = [str(n) for n in nodes]
+    if nodes:
+        expanded = [_with_model_symbols(model, n, constants) for n in nodes]
+        nodes = [e[0] for e in expanded]
+        constants = expanded[0][1]
     if constants:
         nodes = [A.substitute(n, constants) for n in nodes]
     checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),

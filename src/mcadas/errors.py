@@ -41,6 +41,23 @@ class FormatError(UserError, ValueError):
         self.detail = message
 
 
+class PrismError(FormatError):
+    """A PRISM-language model that is ill-formed or cannot be built: names file:line:column
+    (and, for build errors, the command and the state)."""
+
+    def __init__(self, message: str, *, path: str | None = None, line: int | None = None,
+                 column: int | None = None):
+        UserError.__init__(self, (f"{path}: " if path else "") + message)
+        self.path = path
+        self.line = line
+        self.column = column
+        self.detail = message
+
+
+class PrismSyntaxError(PrismError):
+    """A PRISM-language model that does not parse."""
+
+
 class PropertyError(UserError, ValueError):
     """A property that is well-formed text but cannot be checked on this model."""
 

@@ -12,6 +12,9 @@ from ..errors import NumericalError, UserError
 from ._models import _add_overrides, _load
 
 
+PROPERTY_FILE_EXTENSIONS = (".props", ".pctl", ".prctl", ".csl")
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "check", help="check PCTL properties on a model file",
@@ -20,7 +23,8 @@ def register(sub) -> None:
                     "bounded [lower, upper], or estimated.")
     p.add_argument("model", metavar="MODEL")
     p.add_argument("properties", metavar="PROPERTY", nargs="*",
-                   help="properties, e.g. 'Pmin=? [F crash]'")
+                   help="properties, e.g. 'Pmin=? [F crash]', or property files (.props, "
+                        ".pctl, .prctl)")
     p.add_argument("--props", metavar="FILE", action="append", default=[],
                    help="property file (PRISM/Storm syntax); repeatable")
     p.add_argument("--const", metavar="NAME=VALUE[,NAME=VALUE]", action="append",
@@ -47,8 +51,14 @@ def _collect(args):
     from ..pctl import parse_constants, parse_properties
 
     consts = parse_constants(*args.const) if args.const else {}
-    items = [(t, t, None) for t in args.properties]
-    for f in args.props:
+    files = list(args.props)
+    items = []
+    for t in args.properties:
+        if Path(t).suffix.lower() in PROPERTY_FILE_EXTENSIONS and Path(t).is_file():
+            files.append(t)
+        else:
+            items.append((t, t, None))
+    for f in files:
         path = Path(f)
         try:
             text = path.read_text(encoding="utf-8")

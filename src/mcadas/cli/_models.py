@@ -12,24 +12,48 @@ from ..errors import UserError
 
 def register(sub) -> None:
     """Add the ``info`` and ``convert`` subcommands to an argparse subparsers object."""
-    p = sub.add_parser("info", help="describe a model file (.npz, .tra, .drn)",
+    p = sub.add_parser("info", help="describe a model file (.prism/.pm/.nm, .npz, .tra, .drn)",
                        description="Print the size, labels, variables and reward structures "
-                                   "of a model file.")
-    p.add_argument("model", metavar="MODEL", help="model file: .npz, .tra (PRISM explicit) or "
+                                   "of a model file (a PRISM-language model is built first).")
+    p.add_argument("model", metavar="MODEL", help="model file: .prism/.pm/.nm (PRISM "
+                                                  "language), .npz, .tra (PRISM explicit) or "
                                                   ".drn (Storm)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_const(p)
     _add_overrides(p)
     p.set_defaults(func=cmd_info)
+
+    b = sub.add_parser("build", help="build a PRISM-language model into an explicit file",
+                       description="Build a PRISM-language model (.prism, .pm, .nm: dtmc or "
+                                   "mdp) natively and write it as .npz, .tra (PRISM explicit, "
+                                   "with .lab .sta .srew .trew) or .drn (Storm). Writing is "
+                                   "atomic.")
+    b.add_argument("model", metavar="MODEL.prism")
+    b.add_argument("-o", "--output", metavar="OUT", required=True,
+                   help="output file: .npz, .tra or .drn")
+    _add_const(b)
+    b.add_argument("--keep-deadlocks", action="store_true",
+                   help="reject states without an enabled command instead of adding "
+                        "self-loops")
+    b.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    b.set_defaults(func=cmd_build)
 
     c = sub.add_parser("convert", help="convert a model between npz, PRISM explicit and DRN",
                        description="Convert IN to OUT; formats are inferred from the "
                                    "extensions (.npz, .tra, .drn). Writing is atomic.")
     c.add_argument("input", metavar="IN")
     c.add_argument("output", metavar="OUT")
+    _add_const(c)
     _add_overrides(c)
     c.add_argument("--force", action="store_true",
                    help="overwrite OUT if it exists")
     c.set_defaults(func=cmd_convert)
+
+
+def _add_const(p) -> None:
+    p.add_argument("--const", metavar="NAME=VALUE[,NAME=VALUE]", action="append",
+                   default=[], help="values of constants (PRISM-language models and "
+                                    "properties), e.g. --const N=4,K=2")
 
 
 def _add_overrides(p) -> None:
@@ -62,11 +86,57 @@ def _reward_arg(values):
 
 def _load(path, args):
     from ..models.io import load_model
+    from ..prism import is_prism_path
 
+    if is_prism_path(path):
+        return _load_prism(path, args)
     return load_model(path, labels=args.lab, states=args.sta,
                       state_rewards=_reward_arg(args.srew),
                       transition_rewards=_reward_arg(args.trew),
                       fix_deadlocks=not args.keep_deadlocks)
+
+
+def _load_prism(path, args):
+    import warnings
+
+    from ..pctl import parse_constants
+    from ..prism import PrismWarning, load_prism
+
+    given = [x for x in ("lab", "sta", "srew", "trew") if getattr(args, x, None)]
+    if given:
+        raise UserError(f"--{given[0]} is for PRISM explicit (.tra) models, not {path}")
+    consts = parse_constants(*getattr(args, "const", None) or [])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PrismWarning)
+        model = load_prism(path, consts, fix_deadlocks=not args.keep_deadlocks)
+    import sys
+    for w in caught:
+        if issubclass(w.category, PrismWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+    return model
+
+
+def cmd_build(args) -> int:
+    from ..models.io import format_of, prism_paths, save_model
+    from ..prism import is_prism_path
+
+    if not is_prism_path(args.model):
+        raise UserError(f"{args.model}: mcadas build reads PRISM-language models (.prism, "
+                        f".pm, .nm); use mcadas convert for explicit files")
+    fmt = format_of(args.output)
+    import time
+    t0 = time.perf_counter()
+    model = _load_prism(args.model, args)
+    dt = time.perf_counter() - t0
+    targets = prism_paths(model, args.output) if fmt == "prism" else [Path(args.output)]
+    existing = [str(t) for t in targets if t.exists()]
+    if existing and not args.force:
+        raise UserError(f"{existing[0]} exists; use --force to overwrite")
+    written = save_model(model, args.output)
+    extra = f", {model.n_choices:,} choices" if model.is_mdp else ""
+    print(f"built {args.model} in {dt:.2f} s: {model.kind}, {model.n_states:,} states{extra}, "
+          f"{model.n_transitions:,} transitions; wrote {', '.join(str(w) for w in written)}")
+    return 0
 
 
 def describe(model) -> dict:

@@ -1,0 +1,105 @@
+"""The PRISM modelling language: parse ``dtmc``/``mdp`` programs and build them natively.
+
+:func:`parse_prism` gives the program (:mod:`mcadas.prism.ast`), :func:`build` the explicit
+:class:`~mcadas.models.Dtmc` / :class:`~mcadas.models.Mdp` (vectorised, frontier by frontier;
+see :mod:`mcadas.prism.builder` for the state order), :func:`load_prism` both from a file.
+
+>>> from mcadas.prism import parse_prism, build
+>>> prog = parse_prism('''
+... dtmc
+... const double p = 0.5;
+... module coin
+...   s : [0..2] init 0;
+...   [flip] s=0 -> p : (s'=1) + 1-p : (s'=2);
+...   [] s>0 -> true;
+... endmodule
+... label "heads" = s=1;
+... ''')
+>>> m = build(prog)
+>>> m.n_states, m.n_transitions, m.labels["heads"].tolist()
+(3, 4, [False, True, False])
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+from ..errors import UserError
+from . import ast
+from .ast import Program
+from .builder import BuildInfo, PrismWarning, build_program, constant_values
+from .parser import parse_prism
+
+__all__ = ["parse_prism", "build", "load_prism", "constant_values", "Program", "ast",
+           "BuildInfo", "PrismWarning", "EXTENSIONS", "is_prism_path", "model_symbols"]
+
+#: file extensions read as PRISM-language models
+EXTENSIONS = (".prism", ".pm", ".nm")
+
+
+def is_prism_path(path) -> bool:
+    """True for ``.prism``, ``.pm`` and ``.nm`` files."""
+    return Path(path).suffix.lower() in EXTENSIONS
+
+
+def build(program: Program | str, constants: Mapping[str, object] | None = None, *,
+          fix_deadlocks: bool = True, valuations: bool = True, info: BuildInfo | None = None,
+          progress: bool | None = None):
+    """Build the explicit model of a PRISM program.
+
+    Parameters
+    ----------
+    program : Program or str
+        A parsed program or PRISM text.
+    constants : dict, optional
+        Values of undefined constants (and overrides of defined ones): ``{"N": 4}``.
+    fix_deadlocks : bool
+        Give states without an enabled command a self-loop (PRISM's default, with a
+        :class:`PrismWarning`) and put them in the ``deadlock`` label; False makes them a
+        :class:`~mcadas.errors.PrismError`.
+    valuations : bool
+        Keep the state valuations (variable values per state; needed by properties that
+        name variables).
+    info : BuildInfo, optional
+        Filled with the number of BFS levels, overlapping DTMC states, deadlocks, time.
+    progress : bool, optional
+        Show progress on stderr (default: when stderr is a terminal).
+
+    Returns
+    -------
+    Dtmc or Mdp
+        With valuations, the file's labels plus ``init`` and ``deadlock`` (and one label per
+        boolean formula), named reward structures (state and transition rewards), action
+        labels on MDP choices.
+
+    Raises
+    ------
+    PrismError
+        Unknown identifiers, type errors, a variable assigned outside its range in a
+        reachable state, update probabilities that do not sum to 1 (naming command and
+        state), undefined constants.
+    """
+    if isinstance(program, str):
+        program = parse_prism(program)
+    return build_program(program, constants, fix_deadlocks=fix_deadlocks,
+                         valuations=valuations, info=info, progress=progress)
+
+
+def load_prism(path, constants: Mapping[str, object] | None = None, **kw):
+    """Parse and build a PRISM file (``.prism``, ``.pm``, ``.nm``).  See :func:`build`."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise UserError(f"{path}: cannot read the model ({e.strerror})") from None
+    return build(parse_prism(text, source=str(path)), constants, **kw)
+
+
+def model_symbols(model) -> tuple[dict, dict]:
+    """(constants, formulas) of the PRISM program a model was built from ({} {} otherwise),
+    so properties can use them as in PRISM."""
+    meta = getattr(model, "__dict__", {}).get("_prism")
+    if not meta:
+        return {}, {}
+    return dict(meta["constants"]), dict(meta["formulas"])

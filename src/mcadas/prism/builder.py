@@ -1,0 +1,999 @@
+"""Vectorised explicit-state construction of PRISM programs into :class:`Dtmc` / :class:`Mdp`.
+
+How it works
+------------
+* Every variable gets a bit field of one ``int64`` (the first declared variable in the most
+  significant bits); a state is one integer.  Programs needing more than 63 bits are refused.
+* Exploration goes frontier by frontier (breadth first).  For a frontier, the variables are
+  decoded into numpy columns, each command's guard is evaluated on the whole frontier at once
+  and its updates produce the successors' packed integers; duplicates are removed with
+  ``numpy.unique`` and looked up among the known states (sorted runs merged geometrically, or
+  a direct table for small bit widths).
+* Commands are indexed by the equalities in their guards (``s = 2 & lane = 1 & ...``): a
+  decision tree on the variables that most commands test splits the frontier by value, so a
+  generated file with thousands of commands costs a numpy pass per *group of states*, not per
+  command.
+* Synchronisation (parallel composition on shared actions): a command ``[a]`` of every module
+  whose alphabet contains ``a``; probabilities multiply.  In a DTMC, all enabled choices of a
+  state are merged uniformly (PRISM's rule; a warning says how many states overlap); in an MDP
+  each enabled command or combination is one choice.
+
+State order (documented, deterministic)
+---------------------------------------
+Initial states first (ascending packed value, i.e. lexicographic in declaration order), then
+breadth-first discovery order: the successors of state 0 in the order of its choices and,
+within a choice, of its updates (for a synchronised choice, the first module's update varying
+slowest), then those of state 1, and so on.  Choices of a state: unlabelled commands (module
+order, then command order), then for each action in order of first appearance in the file,
+the enabled combinations in lexicographic order.  This is the order in which PRISM and Storm
+explore a model, so unsynchronised models get the same state numbering.
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import PrismError, UnsupportedError
+from ..models import Dtmc, Mdp, RewardModel, Valuations
+from ..pctl import ast as A
+from ..pctl.expr import _coerce
+from . import ast as P
+from ._compile import CExpr, Compiler
+
+__all__ = ["build_program", "constant_values", "BuildInfo", "PrismWarning"]
+
+PROB_TOLERANCE = 1e-6
+MAX_COMBINATIONS = 200_000
+
+
+class PrismWarning(UserWarning):
+    """Overlapping DTMC commands, fixed deadlocks and similar PRISM warnings."""
+
+
+# ----------------------------------------------------------------------------- constants
+def constant_values(program: P.Program, given: Mapping[str, object] | None = None) -> dict:
+    """Values of the program's constants (``given`` defines undefined ones and may override).
+
+    Raises
+    ------
+    PrismError
+        An undefined constant without a value (``pass --const N=...``), a type mismatch.
+    """
+    given = dict(given or {})
+    values: dict[str, object] = {}
+    comp = Compiler({}, values, {}, getattr(program, "_positions", {}), program.source)
+    for c in program.constants:
+        where = f"{program.source}:{c.pos.line}:{c.pos.column}" if c.pos else program.source
+        if c.name in given:
+            v = given[c.name]
+        elif c.value is None:
+            raise PrismError(f"{where}: constant {c.name} is not defined; pass --const "
+                             f"{c.name}=... (or constants={{'{c.name}': ...}})")
+        else:
+            comp.constants = values
+            e = comp.compile(c.value, c.pos)
+            if not e.is_const:
+                raise PrismError(f"{where}: constant {c.name} = {c.value} is not a constant "
+                                 f"expression")
+            v = e.const.item()
+        try:
+            values[c.name] = _coerce(c.name, c.type, v)
+        except Exception as ex:
+            raise PrismError(f"{where}: {ex}") from None
+    return values
+
+
+# ----------------------------------------------------------------------------- variables
+@dataclass
+class _Var:
+    name: str
+    kind: str          # "int" / "bool"
+    low: int
+    high: int
+    init: int
+    word: int = 0
+    shift: int = 0
+    bits: int = 1
+    module: str | None = None
+
+    @property
+    def mask(self) -> int:
+        return (1 << self.bits) - 1
+
+
+# ----------------------------------------------------------------------------- commands
+@dataclass
+class _Cmd:
+    """One command of one module, compiled."""
+
+    id: int
+    module: int
+    module_name: str
+    action: str | None
+    source: P.Command
+    eq: dict                         # var name -> required value (from guard conjuncts)
+    residual: CExpr | None           # remaining guard (None: true)
+    updates: list                    # [(prob CExpr, [(var, CExpr)])]
+    assigned: frozenset = frozenset()
+
+
+def _conjuncts(node):
+    if isinstance(node, A.BinOp) and node.op == "&":
+        yield from _conjuncts(node.left)
+        yield from _conjuncts(node.right)
+    else:
+        yield node
+
+
+class _Program:
+    """A program prepared for exploration: variables, compiled commands, the index."""
+
+    def __init__(self, program: P.Program, constants: Mapping[str, object]):
+        self.program = program
+        self.source = program.source
+        self.constants = constant_values(program, constants)
+        positions = getattr(program, "_positions", {})
+        cc = Compiler({}, self.constants, program.formulas, positions, self.source)
+        vars_: list[_Var] = []
+        for v in program.globals:
+            vars_.append(self._var(v, cc, None))
+        for m in program.modules:
+            for v in m.variables:
+                vars_.append(self._var(v, cc, m.name))
+        self.vars = vars_
+        self.var = {v.name: v for v in vars_}
+        # bit fields: words of at most 63 bits, variables in declaration order, the first
+        # variable of a word in its most significant bits
+        words: list[list[_Var]] = [[]]
+        used = 0
+        for v in vars_:
+            if used + v.bits > 63:
+                words.append([])
+                used = 0
+            words[-1].append(v)
+            used += v.bits
+        for w, vs in enumerate(words):
+            total = 0
+            for v in reversed(vs):
+                v.word, v.shift = w, total
+                total += v.bits
+        self.n_words = len(words)
+        self.bits = sum(v.bits for v in vars_)
+        self.comp = Compiler({v.name: v.kind for v in vars_}, self.constants,
+                             program.formulas, positions, self.source)
+        self.cmds: list[_Cmd] = []
+        for mi, m in enumerate(program.modules):
+            for c in m.commands:
+                g = self._guard_parts(c)
+                ups = self._updates(c, m.name)
+                if g is None:
+                    continue
+                assigned = frozenset(v.name for _, a in ups for v, _ in a)
+                self.cmds.append(_Cmd(len(self.cmds), mi, m.name, c.action, c, g[0],
+                                      _and(g[1]), ups, assigned))
+        self.unlabelled = [c for c in self.cmds if c.action is None]
+        self.actions = program.actions
+        self.sync = {}
+        for a in self.actions:
+            mods = [mi for mi, m in enumerate(program.modules) if a in m.actions]
+            per = [[c for c in self.cmds if c.action == a and c.module == mi] for mi in mods]
+            self.sync[a] = per
+            for i in range(len(per)):
+                for j in range(i + 1, len(per)):
+                    both = set().union(*(c.assigned for c in per[i])) & \
+                        set().union(*(c.assigned for c in per[j]))
+                    if both:
+                        c = per[i][0].source
+                        raise self.comp.error(c.guard, f"modules {program.modules[mods[i]].name} "
+                                                       f"and {program.modules[mods[j]].name} "
+                                                       f"both update {sorted(both)[0]} on "
+                                                       f"action [{a}]", c.pos)
+
+    def _var(self, v: P.Variable, cc: Compiler, module) -> _Var:
+        if v.type == "bool":
+            init = 0
+            if v.init is not None:
+                e = cc.compile(v.init, v.pos)
+                if not e.is_const or e.kind != "bool":
+                    raise cc.error(v.init, f"the initial value of {v.name} must be a boolean "
+                                           f"constant expression", v.pos)
+                init = int(bool(e.const))
+            return _Var(v.name, "bool", 0, 1, init, bits=1, module=module)
+        bounds = []
+        for what, ex in (("lower bound", v.low), ("upper bound", v.high)):
+            e = cc.compile(ex, v.pos)
+            if not e.is_const or e.kind != "int":
+                raise cc.error(ex, f"the {what} of {v.name} must be an integer constant "
+                                   f"expression, got '{ex}'", v.pos)
+            bounds.append(int(e.const))
+        lo, hi = bounds
+        if hi < lo:
+            raise cc.error(v.low, f"variable {v.name} has an empty range [{lo}..{hi}]", v.pos)
+        init = lo
+        if v.init is not None:
+            e = cc.compile(v.init, v.pos)
+            if not e.is_const or e.kind != "int":
+                raise cc.error(v.init, f"the initial value of {v.name} must be an integer "
+                                       f"constant expression", v.pos)
+            init = int(e.const)
+            if not lo <= init <= hi:
+                raise cc.error(v.init, f"the initial value {init} of {v.name} is outside its "
+                                       f"range [{lo}..{hi}]", v.pos)
+        return _Var(v.name, "int", lo, hi, init, bits=max(1, (hi - lo).bit_length()),
+                    module=module)
+
+    def _guard_parts(self, cmd: P.Command):
+        """(eq dict, residual conjuncts) of a command's guard, or None if never true."""
+        eq: dict[str, int] = {}
+        rest = []
+        never = False
+        for conj in _conjuncts(cmd.guard):
+            hit = self._equality(conj, cmd)
+            if hit is None:
+                e = self.comp.compile(conj, cmd.pos)
+                if e.kind != "bool":
+                    raise self.comp.error(conj, f"type error: the guard '{cmd.guard}' is not a "
+                                                f"boolean", cmd.pos)
+                if e.is_const:
+                    never |= not bool(e.const)
+                    continue
+                rest.append(e)
+                continue
+            name, val = hit
+            v = self.var[name]
+            if not v.low <= val <= v.high or eq.get(name, val) != val:
+                never = True
+            eq[name] = val
+        return None if never else (eq, rest)
+
+    def _equality(self, conj, cmd):
+        """``x = c``, ``c = x``, ``b``, ``!b`` for a variable and a constant -> (x, value)."""
+        var = self.var
+        if isinstance(conj, A.Ident) and conj.name in var and var[conj.name].kind == "bool":
+            return conj.name, 1
+        if isinstance(conj, A.Not) and isinstance(conj.operand, A.Ident) and \
+                conj.operand.name in var and var[conj.operand.name].kind == "bool":
+            return conj.operand.name, 0
+        if isinstance(conj, A.BinOp) and conj.op == "=":
+            for a, b in ((conj.left, conj.right), (conj.right, conj.left)):
+                if isinstance(a, A.Ident) and a.name in var:
+                    e = self.comp.compile(b, cmd.pos)
+                    if e.is_const:
+                        v = var[a.name]
+                        if (v.kind == "bool") != (e.kind == "bool"):
+                            raise self.comp.error(conj, f"type error: '{conj}' compares a "
+                                                        f"boolean with a number", cmd.pos)
+                        if e.kind == "double" and float(e.const) != int(e.const):
+                            return a.name, v.high + 1      # never equal
+                        return a.name, int(e.const)
+        return None
+
+    def _updates(self, cmd: P.Command, module: str):
+        out = []
+        for u in cmd.updates:
+            if u.prob is None:
+                pe = CExpr("double", const=np.float64(1.0))
+            else:
+                pe = self.comp.compile(u.prob, cmd.pos)
+                if pe.kind == "bool":
+                    raise self.comp.error(u.prob, f"type error: the probability '{u.prob}' is "
+                                                  f"a boolean", cmd.pos)
+            assigns = []
+            seen = set()
+            for name, ex in u.assignments:
+                v = self.var.get(name)
+                if v is None:
+                    raise self.comp.error(ex, f"update of {name}, which is not a variable",
+                                          cmd.pos)
+                if name in seen:
+                    raise self.comp.error(ex, f"variable {name} is assigned twice in one "
+                                              f"update", cmd.pos)
+                seen.add(name)
+                if v.module is not None and v.module != module:
+                    raise self.comp.error(ex, f"module {module} assigns variable {name} of "
+                                              f"module {v.module}", cmd.pos)
+                e = self.comp.compile(ex, cmd.pos)
+                if v.kind == "bool" and e.kind != "bool":
+                    raise self.comp.error(ex, f"type error: boolean variable {name} is "
+                                              f"assigned '{ex}', a number", cmd.pos)
+                if v.kind == "int" and e.kind != "int":
+                    got = "a boolean" if e.kind == "bool" else "a double"
+                    raise self.comp.error(ex, f"type error: integer variable {name} is "
+                                              f"assigned '{ex}', which is {got}", cmd.pos)
+                assigns.append((v, e))
+            out.append((pe, assigns))
+        return out
+
+
+def _and(parts: list[CExpr]) -> CExpr | None:
+    if not parts:
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    fs = [p.fn for p in parts]
+
+    def f(c):
+        out = fs[0](c)
+        for g in fs[1:]:
+            out = out & g(c)
+        return out
+    return CExpr("bool", f, vars=frozenset().union(*(p.vars for p in parts)))
+
+
+# ----------------------------------------------------------------------------- the index
+class _Node:
+    """Decision tree over guard equalities: ``var`` splits into ``children[value]``; ``rest``
+    holds commands without an equality on ``var``; leaves list commands to test directly."""
+
+    __slots__ = ("var", "children", "rest", "leaf", "checks")
+
+    def __init__(self):
+        self.var = None
+        self.children = {}
+        self.rest = None
+        self.leaf = []
+        self.checks = []
+
+
+LEAF_SIZE = 4
+
+
+def _index(cmds: list[_Cmd], used=frozenset()) -> _Node:
+    node = _Node()
+    counts: dict[str, int] = {}
+    if len(cmds) > LEAF_SIZE:
+        for f in cmds:
+            for k in f.eq:
+                if k not in used:
+                    counts[k] = counts.get(k, 0) + 1
+    if not counts or max(counts.values()) < 2:
+        node.leaf = cmds
+        node.checks = [[(k, v) for k, v in f.eq.items() if k not in used] for f in cmds]
+        return node
+    best = max(counts.values())
+    var = next(k for f in cmds for k in f.eq if counts.get(k) == best)
+    node.var = var
+    groups: dict[int, list[_Cmd]] = {}
+    rest = []
+    for f in cmds:
+        if var in f.eq:
+            groups.setdefault(f.eq[var], []).append(f)
+        else:
+            rest.append(f)
+    sub = used | {var}
+    node.children = {val: _index(fs, sub) for val, fs in sorted(groups.items())}
+    node.rest = _index(rest, used) if rest else None
+    return node
+
+
+class _Cols(dict):
+    """Lazily decoded variable columns of a batch of packed states (shape (m, words))."""
+
+    def __init__(self, packed: np.ndarray, var: Mapping[str, _Var]):
+        super().__init__()
+        self.packed = packed
+        self.var = var
+
+    def raw(self, name):
+        v = self.var[name]
+        return (self.packed[:, v.word] >> v.shift) & v.mask
+
+    def __missing__(self, name):
+        v = self.var[name]
+        raw = self.raw(name)
+        col = raw.astype(bool) if v.kind == "bool" else raw + v.low
+        self[name] = col
+        return col
+
+
+def _enabled(node: _Node, idx: np.ndarray, frontier: _Cols, out: dict, var):
+    """Fill ``out[cmd.id] = frontier positions where the command is enabled``."""
+    if idx.size == 0:
+        return
+    if node.var is None:
+        if not node.leaf:
+            return
+        sub = _Cols(frontier.packed[idx], var)
+        for f, checks in zip(node.leaf, node.checks):
+            mask = None
+            for k, val in checks:
+                m = sub.raw(k) == (val - var[k].low)
+                mask = m if mask is None else mask & m
+            if f.residual is not None:
+                r = f.residual.fn(sub)
+                r = np.broadcast_to(r, idx.shape) if np.ndim(r) == 0 else r
+                mask = r if mask is None else mask & r
+            sel = idx if mask is None else idx[mask]
+            if sel.size:
+                out[f.id] = sel
+        return
+    v = var[node.var]
+    vals = frontier.raw(node.var)[idx] + v.low
+    if len(node.children) <= 3:
+        for val, child in node.children.items():
+            _enabled(child, idx[vals == val], frontier, out, var)
+    else:
+        order = np.argsort(vals, kind="stable")
+        sv = vals[order]
+        keys = np.fromiter(node.children.keys(), np.int64, len(node.children))
+        lo = np.searchsorted(sv, keys, "left")
+        hi = np.searchsorted(sv, keys, "right")
+        children = list(node.children.values())
+        for i in np.flatnonzero(hi > lo).tolist():
+            _enabled(children[i], idx[order[lo[i]:hi[i]]], frontier, out, var)
+    if node.rest is not None:
+        _enabled(node.rest, idx, frontier, out, var)
+
+
+# ----------------------------------------------------------------------------- known states
+_MIX = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9,
+                 0xD6E8FEB86659FD93, 0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53],
+                dtype=np.uint64)
+
+
+def _keys(packed: np.ndarray) -> np.ndarray:
+    """One int64 key per state: the word itself, or a 64-bit mix of the words."""
+    if packed.shape[1] == 1:
+        return packed[:, 0]
+    u = packed.view(np.uint64)
+    h = np.zeros(packed.shape[0], np.uint64)
+    with np.errstate(over="ignore"):
+        for w in range(packed.shape[1]):
+            h ^= u[:, w] * _MIX[w % _MIX.size] + np.uint64(w)
+            h ^= h >> np.uint64(31)
+            h *= _MIX[(w + 3) % _MIX.size]
+    return h.view(np.int64)
+
+
+class _Known:
+    """Key -> state id: a direct table for narrow single-word states, else sorted runs
+    merged geometrically (amortised O(n log n))."""
+
+    DIRECT_BITS = 24
+
+    def __init__(self, bits: int, words: int):
+        self.direct = None
+        if words == 1 and bits <= self.DIRECT_BITS:
+            self.direct = np.full(1 << bits, -1, np.int64)
+        self.runs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def lookup(self, keys: np.ndarray) -> np.ndarray:
+        if self.direct is not None:
+            return self.direct[keys]
+        out = np.full(keys.size, -1, np.int64)
+        for rk, rid in self.runs:
+            pos = np.searchsorted(rk, keys)
+            pos[pos == rk.size] = 0
+            hit = rk[pos] == keys
+            out[hit] = rid[pos[hit]]
+        return out
+
+    def add(self, keys: np.ndarray, ids: np.ndarray) -> None:
+        if self.direct is not None:
+            self.direct[keys] = ids
+            return
+        order = np.argsort(keys)
+        self.runs.append((keys[order], ids[order]))
+        while len(self.runs) >= 2 and self.runs[-2][0].size <= 2 * self.runs[-1][0].size:
+            (k1, i1), (k2, i2) = self.runs[-2], self.runs[-1]
+            k = np.concatenate([k1, k2])
+            i = np.concatenate([i1, i2])
+            o = np.argsort(k, kind="stable")
+            self.runs[-2:] = [(k[o], i[o])]
+
+
+class _States:
+    """The packed rows of all states found so far, by id (grows by doubling)."""
+
+    def __init__(self, words: int):
+        self.data = np.zeros((1024, words), np.int64)
+        self.n = 0
+
+    def extend(self, rows: np.ndarray):
+        need = self.n + rows.shape[0]
+        if need > self.data.shape[0]:
+            cap = max(need, 2 * self.data.shape[0])
+            new = np.zeros((cap, self.data.shape[1]), np.int64)
+            new[:self.n] = self.data[:self.n]
+            self.data = new
+        self.data[self.n:need] = rows
+        self.n = need
+
+    def rows(self) -> np.ndarray:
+        return self.data[:self.n]
+
+
+# ----------------------------------------------------------------------------- build
+@dataclass
+class BuildInfo:
+    """What the builder noticed: overlapping DTMC states, deadlocks, levels, time."""
+
+    n_levels: int = 0
+    n_overlapping: int = 0
+    n_deadlocks: int = 0
+    seconds: float = 0.0
+    warnings: list = field(default_factory=list)
+
+
+def _initial_states(prog: _Program) -> np.ndarray:
+    W = prog.n_words
+    init = prog.program.init
+    if init is None:
+        s = np.zeros((1, W), np.int64)
+        for v in prog.vars:
+            s[0, v.word] |= (v.init - v.low) << v.shift
+        return s
+    e = prog.comp.compile(init)
+    if e.kind != "bool":
+        raise prog.comp.error(init, "the init ... endinit block must be a boolean expression")
+    sizes = [v.high - v.low + 1 for v in prog.vars]
+    total = 1
+    for n in sizes:
+        total *= n
+    if total > 50_000_000:
+        raise UnsupportedError(f"{prog.source}: init ... endinit ranges over {total:,} "
+                               f"valuations; mcadas enumerates at most 50,000,000")
+    found = []
+    chunk = 1 << 20
+    for start in range(0, total, chunk):
+        flat = np.arange(start, min(total, start + chunk), dtype=np.int64)
+        packed = np.zeros((flat.size, W), np.int64)
+        rem = flat
+        for v, n in zip(reversed(prog.vars), reversed(sizes)):
+            packed[:, v.word] |= (rem % n) << v.shift
+            rem = rem // n
+        m = e.fn(_Cols(packed, prog.var))
+        m = np.broadcast_to(m, (flat.size,)) if np.ndim(m) == 0 else m
+        found.append(packed[m])
+    out = np.concatenate(found)
+    if out.shape[0] == 0:
+        raise prog.comp.error(init, "the init ... endinit block is not satisfied by any state")
+    return out      # enumeration order is lexicographic in declaration order
+
+
+class _Updates:
+    """A command's updates evaluated on its enabled states: probabilities and new rows."""
+
+    __slots__ = ("probs", "targets")
+
+    def __init__(self, probs, targets):
+        self.probs = probs
+        self.targets = targets
+
+
+def _evaluate_updates(prog: _Program, cmd: _Cmd, packed: np.ndarray) -> _Updates:
+    sub = _Cols(packed, prog.var)
+    n = packed.shape[0]
+    total = np.zeros(n)
+    probs, targets = [], []
+    for pe, assigns in cmd.updates:
+        p = np.broadcast_to(np.asarray(pe.fn(sub), np.float64), (n,))
+        if (p < 0).any():
+            k = int(np.flatnonzero(p < 0)[0])
+            raise _state_error(prog, cmd, packed, k, f"the update probability "
+                                                     f"{float(p[k])!r} is negative")
+        total = total + p
+        tgt = packed.copy() if assigns else packed
+        for v, e in assigns:
+            val = np.broadcast_to(np.asarray(e.fn(sub), np.int64), (n,))
+            bad = (val < v.low) | (val > v.high)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise _state_error(prog, cmd, packed, k,
+                                   f"variable {v.name} gets the value {int(val[k])} outside "
+                                   f"its range [{v.low}..{v.high}]")
+            w = tgt[:, v.word]
+            tgt[:, v.word] = (w & ~(v.mask << v.shift)) | ((val - v.low) << v.shift)
+        probs.append(p)
+        targets.append(tgt)
+    bad = ~(np.abs(total - 1.0) <= PROB_TOLERANCE)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise _state_error(prog, cmd, packed, k, f"the update probabilities sum to "
+                                                 f"{float(total[k])!r}, not 1")
+    return _Updates(probs, targets)
+
+
+def _expand(lo, hi):
+    """Index arrays pairing each j with the positions lo[j]:hi[j] (vectorised ranges)."""
+    lens = hi - lo
+    total = int(lens.sum())
+    j = np.repeat(np.arange(lens.size), lens)
+    pos = np.arange(total) - np.repeat(np.cumsum(lens) - lens, lens) + np.repeat(lo, lens)
+    return j, pos
+
+
+def build_program(program: P.Program, constants: Mapping[str, object] | None = None, *,
+                  fix_deadlocks: bool = True, valuations: bool = True,
+                  info: BuildInfo | None = None, progress: bool | None = None):
+    """Build the explicit model of a parsed PRISM program.  See :func:`mcadas.prism.build`."""
+    import time
+
+    t0 = time.perf_counter()
+    info = info if info is not None else BuildInfo()
+    prog = _Program(program, constants)
+    is_dtmc = program.model_type == "dtmc"
+    W = prog.n_words
+    tree = _index(prog.cmds)
+    # choice groups: unlabelled commands first (by command id: module order, then command
+    # order), then one group per action in order of first appearance
+    n_cmds = len(prog.cmds)
+    group_action = [c.action for c in prog.cmds] + list(prog.actions) + [None]
+    dead_group = len(group_action) - 1
+    trew = _transition_rewards(prog, program.rewards)
+    init = _initial_states(prog)
+    init_keys = _keys(init)
+    if np.unique(init_keys).size != init_keys.size and W == 1:  # pragma: no cover
+        init = np.unique(init, axis=0)
+        init_keys = _keys(init)
+    known = _Known(prog.bits, W)
+    known.add(init_keys, np.arange(init.shape[0], dtype=np.int64))
+    states = _States(W)
+    states.extend(init)
+    n_states = init.shape[0]
+    frontier = init
+    base = 0
+    rows_l, cols_l, probs_l = [], [], []
+    row_state_l, row_group_l = [], []
+    row_rew_l = {i: [] for i in trew}
+    dead_l = []
+    n_rows = 0
+    bar = _Bar(progress)
+    while frontier.shape[0]:
+        info.n_levels += 1
+        m = frontier.shape[0]
+        cols = _Cols(frontier, prog.var)
+        enabled: dict[int, np.ndarray] = {}
+        _enabled(tree, np.arange(m, dtype=np.int64), cols, enabled, prog.var)
+        ups = {cid: _evaluate_updates(prog, prog.cmds[cid], frontier[idx])
+               for cid, idx in enabled.items()}
+        E_src, E_tgt, E_p, E_g, E_c, E_u = [], [], [], [], [], []
+        # unlabelled commands: one choice each
+        for c in prog.unlabelled:
+            idx = enabled.get(c.id)
+            if idx is None:
+                continue
+            g = c.id
+            for u, (p, t) in enumerate(zip(ups[c.id].probs, ups[c.id].targets)):
+                E_src.append(idx)
+                E_tgt.append(t)
+                E_p.append(p)
+                E_g.append(np.full(idx.size, g, np.int32))
+                E_c.append(np.zeros(idx.size, np.int64))
+                E_u.append(np.full(idx.size, u, np.int64))
+        # synchronised actions: the product over the modules of their enabled commands
+        for ai, a in enumerate(prog.actions):
+            per = prog.sync[a]
+            if any(not any(c.id in enabled for c in lst) for lst in per):
+                continue
+            part = None
+            for lst in per:
+                new = []
+                for ci, c in enumerate(lst):
+                    idx = enabled.get(c.id)
+                    if idx is None:
+                        continue
+                    U = ups[c.id]
+                    if part is None:
+                        for u, (p, t) in enumerate(zip(U.probs, U.targets)):
+                            new.append((idx, t, p, np.full(idx.size, ci, np.int64),
+                                        np.full(idx.size, u, np.int64),
+                                        np.full(idx.size, c.id, np.int32)))
+                        continue
+                    psrc, ptgt, pp, pc, pu, pf = part
+                    lo = np.searchsorted(psrc, idx, "left")
+                    hi = np.searchsorted(psrc, idx, "right")
+                    j, pos = _expand(lo, hi)
+                    if pos.size == 0:
+                        continue
+                    assigned = [prog.var[n] for n in sorted(c.assigned)]
+                    mult = max(len(x.updates) for x in lst)
+                    for u, (p, t) in enumerate(zip(U.probs, U.targets)):
+                        tg = ptgt[pos].copy()
+                        mine = t[j]
+                        for v in assigned:
+                            fm = v.mask << v.shift
+                            tg[:, v.word] = (tg[:, v.word] & ~fm) | (mine[:, v.word] & fm)
+                        new.append((psrc[pos], tg, pp[pos] * p[j],
+                                    pc[pos] * len(lst) + ci, pu[pos] * mult + u, pf[pos]))
+                if not new:
+                    part = None
+                    break
+                src = np.concatenate([x[0] for x in new])
+                tgt = np.concatenate([x[1] for x in new])
+                pr = np.concatenate([x[2] for x in new])
+                ck = np.concatenate([x[3] for x in new])
+                uk = np.concatenate([x[4] for x in new])
+                fid = np.concatenate([x[5] for x in new])
+                order = np.lexsort((uk, ck, src))
+                src, tgt, pr, ck, uk, fid = (src[order], tgt[order], pr[order], ck[order],
+                                             uk[order], fid[order])
+                # dense re-ranking keeps the keys small however many modules take part
+                ck = _dense(src, ck)
+                uk = np.arange(src.size, dtype=np.int64)
+                part = (src, tgt, pr, ck, uk, fid)
+            if part is None:
+                continue
+            src, tgt, pr, ck, uk, fid = part
+            E_src.append(src)
+            E_tgt.append(tgt)
+            E_p.append(pr)
+            E_g.append(np.full(src.size, n_cmds + ai, np.int32))
+            E_c.append(ck)
+            E_u.append(uk)
+        if E_src:
+            src = np.concatenate(E_src)
+            tgt = np.concatenate(E_tgt)
+            prob = np.concatenate(E_p)
+            grp = np.concatenate(E_g)
+            ck = np.concatenate(E_c)
+            uk = np.concatenate(E_u)
+        else:
+            src = np.zeros(0, np.int64)
+            tgt = np.zeros((0, W), np.int64)
+            prob = np.zeros(0)
+            grp = np.zeros(0, np.int32)
+            ck = uk = np.zeros(0, np.int64)
+        has = np.zeros(m, bool)
+        has[src] = True
+        dead = np.flatnonzero(~has)
+        if dead.size:
+            if not fix_deadlocks:
+                k = int(dead[0])
+                raise PrismError(f"{prog.source}: state ({_valuation_text(prog, frontier, k)}) "
+                                 f"has no enabled command (deadlock); {int(dead.size)} such "
+                                 f"states in this level (build with fix_deadlocks=True to add "
+                                 f"self-loops)")
+            dead_l.append(dead + base)
+            src = np.concatenate([src, dead])
+            tgt = np.concatenate([tgt, frontier[dead]])
+            prob = np.concatenate([prob, np.ones(dead.size)])
+            grp = np.concatenate([grp, np.full(dead.size, dead_group, np.int32)])
+            ck = np.concatenate([ck, np.zeros(dead.size, np.int64)])
+            uk = np.concatenate([uk, np.zeros(dead.size, np.int64)])
+        keep = prob != 0
+        if not keep.all():
+            src, tgt, prob, grp, ck, uk = (src[keep], tgt[keep], prob[keep], grp[keep],
+                                           ck[keep], uk[keep])
+        order = np.lexsort((uk, ck, grp, src))
+        src, tgt, prob, grp, ck = src[order], tgt[order], prob[order], grp[order], ck[order]
+        change = np.ones(src.size, bool)
+        if src.size > 1:
+            change[1:] = (src[1:] != src[:-1]) | (grp[1:] != grp[:-1]) | (ck[1:] != ck[:-1])
+        starts = np.flatnonzero(change)
+        r_src, r_grp = src[starts], grp[starts]
+        n_choice = np.bincount(r_src, minlength=m)
+        if is_dtmc:
+            over = n_choice > 1
+            if over.any():
+                info.n_overlapping += int(over.sum())
+                prob = prob / n_choice[src]
+        # successors: ids of known states, new ones numbered by first occurrence
+        keys = _keys(tgt)
+        uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        inv = inv.reshape(-1)
+        if W > 1 and not (tgt[first[inv]] == tgt).all():  # pragma: no cover - 2^-64 odds
+            raise PrismError(f"{prog.source}: state hash collision; please report")
+        ids = known.lookup(uniq)
+        if W > 1:
+            hit = ids >= 0
+            if hit.any() and not (states.data[ids[hit]] == tgt[first[hit]]).all():
+                raise PrismError(f"{prog.source}: state hash collision; please report")  # pragma: no cover
+        new = np.flatnonzero(ids < 0)
+        if new.size:
+            new = new[np.argsort(first[new], kind="stable")]
+            ids[new] = n_states + np.arange(new.size)
+            known.add(uniq[new], ids[new])
+            n_states += new.size
+        tgt_id = ids[inv]
+        # rows
+        if is_dtmc:
+            rows_l.append(src + base)
+        else:
+            rows_l.append(np.cumsum(change) - 1 + n_rows)
+            row_state_l.append(r_src + base)
+            row_group_l.append(r_grp)
+            n_rows += starts.size
+        for i, by_act in trew.items():
+            r = np.zeros(starts.size)
+            for gi in np.unique(r_grp).tolist():
+                items = by_act.get(group_action[gi]) if gi != dead_group else None
+                if not items:
+                    continue
+                sel = np.flatnonzero(r_grp == gi)
+                r[sel] = _reward_value(items, _Cols(frontier[r_src[sel]], prog.var), sel.size)
+            if is_dtmc:
+                row_rew_l[i].append(np.bincount(r_src, weights=r / n_choice[r_src],
+                                                minlength=m))
+            else:
+                row_rew_l[i].append(r)
+        cols_l.append(tgt_id)
+        probs_l.append(prob)
+        base += m
+        frontier = tgt[first[new]] if new.size else np.zeros((0, W), np.int64)
+        if frontier.shape[0]:
+            states.extend(frontier)
+        bar.update(base, n_states)
+    bar.close()
+    packed = states.rows()
+    n = packed.shape[0]
+    cols_all = _Cols(packed, prog.var)
+    labels = {}
+    for name, expr in program.labels.items():
+        e = prog.comp.compile(expr)
+        if e.kind != "bool":
+            raise prog.comp.error(expr, f'label "{name}" is not a boolean expression')
+        labels[name] = _full(e.fn(cols_all), n, bool)
+    dead_mask = np.zeros(n, bool)
+    if dead_l:
+        dead_mask[np.concatenate(dead_l)] = True
+    labels["deadlock"] = dead_mask
+    info.n_deadlocks = int(dead_mask.sum())
+    for name, expr in program.formulas.items():
+        if name in labels or name in prog.var:
+            continue
+        e = prog.comp.compile(expr)
+        if e.kind == "bool":
+            labels[name] = _full(e.fn(cols_all), n, bool)
+    rew_models = {}
+    for i, rs in enumerate(program.rewards):
+        name = rs.name if rs.name is not None else ("" if "" not in rew_models else str(i + 1))
+        state = None
+        items = [it for it in rs.items if not it.transition]
+        if items:
+            state = np.zeros(n)
+            for it in items:
+                g = prog.comp.compile(it.guard, it.pos)
+                v = prog.comp.compile(it.value, it.pos)
+                if g.kind != "bool" or v.kind == "bool":
+                    raise prog.comp.error(it.guard, "a reward item needs a boolean guard and "
+                                                    "a numeric value", it.pos)
+                state += np.where(_full(g.fn(cols_all), n, bool),
+                                  _full(v.fn(cols_all), n, float), 0.0)
+        action = None
+        if i in trew:
+            action = np.concatenate(row_rew_l[i]) if row_rew_l[i] else np.zeros(0)
+        rew_models[name] = RewardModel(state=state, action=action)
+    vals = None
+    if valuations:
+        vals = Valuations(tuple(v.name for v in prog.vars),
+                          {v.name: cols_all[v.name] for v in prog.vars})
+    col = np.concatenate(cols_l)
+    prob = np.concatenate(probs_l)
+    if info.n_overlapping:
+        msg = (f"{prog.source}: {info.n_overlapping} states have several enabled commands; "
+               f"as in PRISM, they are chosen uniformly at random")
+        info.warnings.append(msg)
+        warnings.warn(msg, PrismWarning, stacklevel=3)
+    if info.n_deadlocks:
+        msg = (f"{prog.source}: {info.n_deadlocks} deadlock states got a self-loop (label "
+               f'"deadlock")')
+        info.warnings.append(msg)
+        warnings.warn(msg, PrismWarning, stacklevel=3)
+    init_ids = np.arange(init.shape[0])
+    row = np.concatenate(rows_l)
+    if is_dtmc:
+        model = Dtmc(_csr(row, col, prob, n, n), initial_states=init_ids, labels=labels,
+                     rewards=rew_models, valuations=vals)
+    else:
+        row_state = np.concatenate(row_state_l)
+        groups = np.concatenate(row_group_l)
+        counts = np.bincount(row_state, minlength=n)
+        gs = np.concatenate([[0], np.cumsum(counts)])
+        acts = np.array(group_action, dtype=object)[groups]
+        has_act = any(a is not None for a in group_action)
+        model = Mdp(_csr(row, col, prob, row_state.size, n), group_starts=gs,
+                    initial_states=init_ids, labels=labels, rewards=rew_models,
+                    valuations=vals, action_labels=acts if has_act else None)
+    info.seconds = time.perf_counter() - t0
+    model.__dict__["_prism"] = {"constants": dict(prog.constants),
+                                "formulas": dict(program.formulas), "info": info}
+    return model
+
+
+def _dense(src, key):
+    """Dense rank of (src, key) pairs in sorted order (keys restart per src)."""
+    change = np.ones(src.size, bool)
+    if src.size > 1:
+        change[1:] = (src[1:] != src[:-1]) | (key[1:] != key[:-1])
+    return np.cumsum(change) - 1
+
+
+def _csr(row, col, prob, nrows, ncols):
+    # rows arrive sorted; build CSR directly
+    indptr = np.zeros(nrows + 1, np.int64)
+    np.cumsum(np.bincount(row, minlength=nrows), out=indptr[1:])
+    idx_dtype = np.int32 if ncols < 2**31 - 1 and len(col) < 2**31 - 1 else np.int64
+    return sp.csr_matrix((prob, col.astype(idx_dtype, copy=False),
+                          indptr.astype(idx_dtype, copy=False)), shape=(nrows, ncols))
+
+
+def _full(v, n, dtype):
+    v = np.asarray(v)
+    if v.ndim == 0:
+        return np.full(n, v.item(), dtype=dtype)
+    return v.astype(dtype, copy=False)
+
+
+def _transition_rewards(prog: _Program, rewards):
+    """{structure index: {action or None: [(guard, value)]}} for structures with [a] items."""
+    out = {}
+    for i, rs in enumerate(rewards):
+        items = [it for it in rs.items if it.transition]
+        if not items:
+            continue
+        by_act: dict = {}
+        for it in items:
+            g = prog.comp.compile(it.guard, it.pos)
+            v = prog.comp.compile(it.value, it.pos)
+            if g.kind != "bool" or v.kind == "bool":
+                raise prog.comp.error(it.guard, "a reward item needs a boolean guard and a "
+                                                "numeric value", it.pos)
+            by_act.setdefault(it.action, []).append((g, v))
+        out[i] = by_act
+    return out
+
+
+def _reward_value(items, sub, size):
+    total = np.zeros(size)
+    for g, v in items:
+        total += np.where(np.broadcast_to(g.fn(sub), (size,)),
+                          np.broadcast_to(v.fn(sub), (size,)), 0.0)
+    return total
+
+
+def _valuation_text(prog: _Program, packed: np.ndarray, k: int) -> str:
+    cols = _Cols(packed[k:k + 1], prog.var)
+    parts = []
+    for v in prog.vars:
+        x = cols[v.name][0]
+        parts.append(f"{v.name}={str(bool(x)).lower() if v.kind == 'bool' else int(x)}")
+    return ", ".join(parts)
+
+
+def _state_error(prog, cmd: _Cmd, packed: np.ndarray, k: int, what: str) -> PrismError:
+    c = cmd.source
+    where = f"{prog.source}:{c.pos.line}:{c.pos.column}" if c.pos else prog.source
+    text = str(c)
+    if len(text) > 120:
+        text = text[:117] + "..."
+    return PrismError(f"{where}: in state ({_valuation_text(prog, packed, k)}), command "
+                      f"'{text}' of module {cmd.module_name}: {what}")
+
+
+class _Bar:
+    """Progress on stderr for long builds (states explored / found, rate)."""
+
+    def __init__(self, enabled):
+        import sys
+        import time
+        self.stream = sys.stderr
+        self.enabled = self.stream.isatty() if enabled is None else bool(enabled)
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+        self.shown = False
+
+    def update(self, explored, discovered):
+        if not self.enabled:
+            return
+        import time
+        now = time.perf_counter()
+        if now - self.last < 0.5:
+            return
+        self.last = now
+        self.shown = True
+        rate = explored / max(now - self.t0, 1e-9)
+        self.stream.write(f"\rbuilding: {explored:,} states explored, {discovered:,} found "
+                          f"({rate:,.0f} states/s)")
+        self.stream.flush()
+
+    def close(self):
+        if self.shown:
+            self.stream.write("\n")
+            self.stream.flush()

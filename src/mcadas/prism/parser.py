@@ -1,0 +1,419 @@
+"""Parser of the PRISM modelling language (with :mod:`mcadas.pctl.parser`, the only modules
+of mcadas that import lark).
+
+:func:`parse_prism` turns PRISM text into a :class:`~mcadas.prism.ast.Program`.  Errors are
+:class:`~mcadas.errors.PrismSyntaxError` (a :class:`~mcadas.errors.FormatError`): one line
+naming the file, line and column, what was found and what was expected.
+"""
+
+from __future__ import annotations
+
+import re
+from functools import lru_cache
+from importlib import resources
+
+import lark
+from lark import Token, v_args
+from lark.exceptions import UnexpectedInput, VisitError
+
+from ..errors import PrismSyntaxError, UnsupportedError
+from ..pctl import ast as A
+from ..pctl.parser import _Build as _ExprBuild
+from ..pctl.parser import _Invalid, _expected_text, _line_of
+from . import ast as P
+
+__all__ = ["parse_prism"]
+
+_MODEL_TYPES = {"dtmc": "dtmc", "probabilistic": "dtmc", "mdp": "mdp",
+                "nondeterministic": "mdp"}
+_TYPE_NAMES = {"ctmc": "CTMCs", "stochastic": "CTMCs", "pta": "probabilistic timed automata",
+               "pomdp": "POMDPs", "popta": "POPTAs", "ctmdp": "CTMDPs", "smg": "games",
+               "csg": "games"}
+
+
+def _pos(tok) -> P.Position | None:
+    line = getattr(tok, "line", None)
+    if line is None:
+        return None
+    return P.Position(int(line), int(getattr(tok, "column", None) or 1))
+
+
+@v_args(inline=True)
+class _Build(_ExprBuild):
+    """Lark tree -> :mod:`mcadas.prism.ast`; expressions as in the property language."""
+
+    def __init__(self):
+        super().__init__()
+        self.positions: dict[int, tuple[A.Node, P.Position]] = {}
+
+    def ident(self, tok):
+        node = A.Ident(str(tok))
+        pos = _pos(tok)
+        if pos is not None:
+            self.positions[id(node)] = (node, pos)
+        return node
+
+    # ---- declarations
+    def model_type(self, tok):
+        return ("type", str(tok), _pos(tok))
+
+    def const_decl(self, typ, name, value):
+        t = "int" if typ is None else str(typ)
+        t = {"rate": "double", "prob": "double"}.get(t, t)
+        return ("const", P.Constant(str(name), t, value, _pos(name)))
+
+    def const_type(self, tok):
+        return tok
+
+    def formula_decl(self, name, value):
+        return ("formula", str(name), value, _pos(name))
+
+    def label_decl(self, name, value):
+        return ("label", str(name)[1:-1], value, _pos(name))
+
+    def global_decl(self, var):
+        return ("global", P.Variable(var.name, var.type, var.low, var.high, var.init, True,
+                                     var.pos))
+
+    def var_decl(self, name, typ, init):
+        kind, low, high, tok = typ
+        if kind == "clock":
+            raise _Invalid("clock variables are only allowed in PTAs, which mcadas does not "
+                           "support", name, unsupported=True)
+        if kind == "unbounded":
+            raise _Invalid(f"variable {name} is an unbounded int; mcadas builds explicit "
+                           f"models and needs a range such as {name} : [0..10]", name,
+                           unsupported=True)
+        return P.Variable(str(name), kind, low, high, init, False, _pos(name))
+
+    def range_type(self, low, _dots, high):
+        return ("int", low, high, None)
+
+    def bool_type(self):
+        return ("bool", None, None, None)
+
+    def int_type(self):
+        return ("unbounded", None, None, None)
+
+    def clock_type(self):
+        return ("clock", None, None, None)
+
+    def invariant(self, expr):
+        raise _Invalid("invariants are only allowed in PTAs, which mcadas does not support",
+                       unsupported=True)
+
+    @v_args(inline=True, meta=True)
+    def module(self, meta, name, *items):
+        vars_ = tuple(i for i in items if isinstance(i, P.Variable))
+        cmds = tuple(i for i in items if isinstance(i, P.Command))
+        return ("module", P.Module(str(name), vars_, cmds, _pos(name)))
+
+    def renamed_module(self, name, base, *renames):
+        return ("renamed", str(name), str(base), renames, _pos(name))
+
+    def rename(self, a, b):
+        return (str(a), str(b), _pos(a))
+
+    @v_args(inline=True, meta=True)
+    def command(self, meta, action, guard, arrow, updates):
+        pos = P.Position(meta.line, meta.column) if not meta.empty else _pos(arrow)
+        return P.Command(None if action is None else str(action), guard, tuple(updates), pos)
+
+    def single_update(self, assignments):
+        return [P.Update(None, assignments)]
+
+    def prob_updates(self, *items):
+        return [x for x in items if isinstance(x, P.Update)]
+
+    def prob_update(self, prob, assignments):
+        return P.Update(prob, assignments)
+
+    def assignments(self, *items):
+        return tuple(items)
+
+    def no_assignment(self):
+        return ()
+
+    def assignment(self, primed, value):
+        return (str(primed)[:-1], value)
+
+    def init_block(self, expr):
+        return ("init", expr)
+
+    @v_args(inline=True, meta=True)
+    def rewards(self, meta, name, *items):
+        pos = None if meta.empty else P.Position(meta.line, meta.column)
+        return ("rewards", P.RewardStructure(None if name is None else str(name)[1:-1],
+                                             tuple(items), pos))
+
+    @v_args(inline=True, meta=True)
+    def state_reward(self, meta, guard, value):
+        return P.RewardItem(guard, value, False, None,
+                            None if meta.empty else P.Position(meta.line, meta.column))
+
+    @v_args(inline=True, meta=True)
+    def transition_reward(self, meta, action, guard, value):
+        return P.RewardItem(guard, value, True, None if action is None else str(action),
+                            None if meta.empty else P.Position(meta.line, meta.column))
+
+    def program(self, *items):
+        return list(items)
+
+
+@lru_cache(maxsize=1)
+def _lark() -> lark.Lark:
+    grammar = resources.files(__package__).joinpath("grammar.lark").read_text()
+    return lark.Lark(grammar, parser="lalr", lexer="basic", start="program",
+                     maybe_placeholders=True, propagate_positions=True)
+
+
+_READABLE = {"ARROW": "'->'", "PRIMED": "an assignment x'", "DOTDOT": "'..'",
+             "_INIT": "'init'", "SEMICOLON": "';'"}
+
+
+def _error(source: str, line: int | None, col: int | None, msg: str, text: str):
+    where = source + (f":{line}" if line else "") + (f":{col}" if line and col else "")
+    src = _line_of(text, line).strip() if line else ""
+    if len(src) > 100:
+        src = src[:97] + "..."
+    return PrismSyntaxError(f"{msg}" + (f" in '{src}'" if src else ""), path=where,
+                            line=line, column=col)
+
+
+def _syntax_error(text: str, e: UnexpectedInput, source: str):
+    line, col = getattr(e, "line", None), getattr(e, "column", None)
+    tok = getattr(e, "token", None)
+    if tok is not None and tok.type == "$END":
+        lines = text.rstrip().splitlines() or [""]
+        line, col = len(lines), len(lines[-1]) + 1
+        found = "end of file"
+    elif tok is not None:
+        found = repr(str(tok))
+    else:
+        pos = getattr(e, "pos_in_stream", None) or 0
+        found = f"character {text[pos]!r}" if pos < len(text) else "end of file"
+    expected = set(getattr(e, "expected", None) or getattr(e, "allowed", None) or ())
+    exp = ", ".join(sorted(_READABLE.get(t, None) or _expected_text({t}) for t in expected)) \
+        if len(expected) <= 8 else _expected_text(expected)
+    msg = f"syntax error: unexpected {found}" + (f" (expected {exp})" if exp else "")
+    if found == "'=='" or (tok is not None and str(tok) == "=" and text[
+            (tok.start_pos or 1) - 1] == "="):
+        msg += "; use = for equality"
+    return _error(source, line, col, msg, text)
+
+
+_SYSTEM = re.compile(r"\bsystem\b(.*?)\bendsystem\b", re.S)
+
+
+def parse_prism(text: str, *, source: str = "model") -> P.Program:
+    """Parse a PRISM model (``dtmc``/``mdp``; ``probabilistic``/``nondeterministic``).
+
+    Parameters
+    ----------
+    text : str
+        The PRISM program.
+    source : str
+        How errors name the file (its path, typically).
+
+    Returns
+    -------
+    mcadas.prism.ast.Program
+        Module renaming is expanded; formulas are kept by name (the builder expands them).
+
+    Raises
+    ------
+    PrismSyntaxError
+        A syntax error, an unknown module in a renaming, a name defined twice (one line with
+        file, line and column).
+    UnsupportedError
+        Other model types (ctmc, pta, pomdp, ...), unbounded variables, ``system`` blocks
+        other than the plain parallel composition of all modules.
+
+    Examples
+    --------
+    >>> prog = parse_prism('''
+    ... mdp
+    ... const int N = 2;
+    ... module counter
+    ...   c : [0..N] init 0;
+    ...   [inc] c < N -> (c'=c+1);
+    ...   [stay] true -> true;
+    ... endmodule
+    ... label "full" = c = N;
+    ... ''')
+    >>> prog.model_type, [m.name for m in prog.modules], prog.actions
+    ('mdp', ['counter'], ['inc', 'stay'])
+    """
+    if not isinstance(text, str):
+        raise TypeError(f"PRISM text must be a str, not {type(text).__name__}")
+    system = None
+    m = _SYSTEM.search(_strip_comments_keep_lines(text))
+    if m:
+        system = (m.group(1), text.count("\n", 0, m.start()) + 1)
+        text = text[:m.start()] + re.sub(r"[^\n]", " ", text[m.start():m.end()]) + \
+            text[m.end():]
+    try:
+        tree = _lark().parse(text)
+    except UnexpectedInput as e:
+        raise _syntax_error(text, e, source) from None
+    build = _Build()
+    try:
+        items = build.transform(tree)
+    except VisitError as ve:
+        inv = ve.orig_exc
+        if isinstance(inv, _Invalid):
+            tok = inv.token
+            line, col = getattr(tok, "line", None), getattr(tok, "column", None)
+            if inv.unsupported:
+                where = source + (f":{line}:{col}" if line else "")
+                raise UnsupportedError(f"{where}: {inv}") from None
+            raise _error(source, line, col, str(inv), text) from None
+        raise
+    return _assemble(items, text, source, build.positions, system)
+
+
+def _strip_comments_keep_lines(text: str) -> str:
+    return re.sub(r"//[^\n]*|/\*.*?\*/", lambda mm: re.sub(r"[^\n]", " ", mm.group(0)), text,
+                  flags=re.S)
+
+
+def _assemble(items, text, source, positions, system) -> P.Program:
+    model_type = None
+    constants: list[P.Constant] = []
+    formulas: dict[str, A.Expr] = {}
+    labels: dict[str, A.Expr] = {}
+    globals_: list[P.Variable] = []
+    modules: list[P.Module] = []
+    init = None
+    rewards: list[P.RewardStructure] = []
+    names: dict[str, str] = {}
+
+    def err(pos, msg):
+        return _error(source, pos.line if pos else None, pos.column if pos else None, msg,
+                      text)
+
+    def declare(name, kind, pos):
+        if name in names:
+            raise err(pos, f"{kind} {name} is already defined as a {names[name]}")
+        names[name] = kind
+
+    for item in items:
+        kind = item[0]
+        if kind == "type":
+            _, t, pos = item
+            if model_type is not None:
+                raise err(pos, f"a second model type '{t}' (the model is already "
+                               f"{model_type})")
+            if t not in _MODEL_TYPES:
+                where = f"{source}:{pos.line}:{pos.column}" if pos else source
+                raise UnsupportedError(f"{where}: model type '{t}' ({_TYPE_NAMES.get(t, t)}) "
+                                       f"is not supported; mcadas builds dtmc and mdp models")
+            model_type = _MODEL_TYPES[t]
+        elif kind == "const":
+            c = item[1]
+            declare(c.name, "constant", c.pos)
+            constants.append(c)
+        elif kind == "formula":
+            _, name, value, pos = item
+            declare(name, "formula", pos)
+            formulas[name] = value
+        elif kind == "label":
+            _, name, value, pos = item
+            if name in labels:
+                raise err(pos, f'label "{name}" is defined twice')
+            if name in ("init", "deadlock"):
+                raise err(pos, f'label "{name}" is built in and cannot be redefined')
+            labels[name] = value
+        elif kind == "global":
+            v = item[1]
+            declare(v.name, "variable", v.pos)
+            globals_.append(v)
+        elif kind == "module":
+            mod = item[1]
+            if any(m.name == mod.name for m in modules):
+                raise err(mod.pos, f"module {mod.name} is defined twice")
+            for v in mod.variables:
+                declare(v.name, "variable", v.pos)
+            modules.append(mod)
+        elif kind == "renamed":
+            _, name, base, renames, pos = item
+            mod = _rename(name, base, renames, pos, modules, formulas, err)
+            if any(m.name == name for m in modules):
+                raise err(pos, f"module {name} is defined twice")
+            for v in mod.variables:
+                declare(v.name, "variable", v.pos)
+            modules.append(mod)
+        elif kind == "init":
+            if init is not None:
+                raise err(None, "a second init ... endinit block")
+            init = item[1]
+        elif kind == "rewards":
+            rs = item[1]
+            if rs.name is not None and any(r.name == rs.name for r in rewards):
+                raise err(rs.pos, f'reward structure "{rs.name}" is defined twice')
+            rewards.append(rs)
+    if model_type is None:
+        # PRISM's default is an MDP when no type is given
+        model_type = "mdp"
+    if init is not None:
+        for v in [*globals_, *(v for m in modules for v in m.variables)]:
+            if v.init is not None:
+                raise err(v.pos, f"variable {v.name} has an initial value although the model "
+                                 f"has an init ... endinit block")
+    if system is not None:
+        body, line = system
+        parts = [p.strip() for p in body.split("||")]
+        if parts != [m.name for m in modules]:
+            raise UnsupportedError(
+                f"{source}:{line}: only the default system composition (all modules in "
+                f"order, 'system {' || '.join(m.name for m in modules)} endsystem') is "
+                f"supported")
+    prog = P.Program(model_type, tuple(constants), formulas, labels, tuple(globals_),
+                     tuple(modules), init, tuple(rewards), source)
+    object.__setattr__(prog, "_positions", positions)
+    object.__setattr__(prog, "_text", text)
+    return prog
+
+
+def _rename(name, base, renames, pos, modules, formulas, err) -> P.Module:
+    src = next((m for m in modules if m.name == base), None)
+    if src is None:
+        raise err(pos, f"module {name} renames module {base}, which is not defined (before "
+                       f"this line)")
+    mapping: dict[str, str] = {}
+    for a, b, rpos in renames:
+        if a in mapping:
+            raise err(rpos, f"{a} is renamed twice in module {name}")
+        mapping[a] = b
+    # formulas used in the base module are expanded first, so renaming reaches inside them
+    expand = _formula_expander(formulas)
+    ren_expr = {a: A.Ident(b) for a, b in mapping.items()}
+
+    def e(x):
+        return None if x is None else A.substitute(expand(x), ren_expr)
+
+    vars_ = []
+    for v in src.variables:
+        if v.name not in mapping:
+            raise err(pos, f"module {name} must rename variable {v.name} of module {base}")
+        vars_.append(P.Variable(mapping[v.name], v.type, e(v.low), e(v.high), e(v.init),
+                                False, pos))
+    cmds = []
+    for c in src.commands:
+        act = None if c.action is None else mapping.get(c.action, c.action)
+        ups = tuple(P.Update(e(u.prob), tuple((mapping.get(x, x), e(val))
+                                              for x, val in u.assignments))
+                    for u in c.updates)
+        cmds.append(P.Command(act, e(c.guard), ups, c.pos))
+    return P.Module(name, tuple(vars_), tuple(cmds), pos)
+
+
+def _formula_expander(formulas):
+    def expand(node):
+        for _ in range(len(formulas) + 1):
+            new = A.substitute(node, formulas)
+            if new == node:
+                return new
+            node = new
+        return node
+    return expand
