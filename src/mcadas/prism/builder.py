@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from ..errors import PrismError, UnsupportedError
 from ..models import Dtmc, Mdp, RewardModel, Valuations
 from ..pctl import ast as A
-from ..pctl.expr import _coerce
+from ..pctl.propfile import _coerce
 from . import ast as P
 from ._compile import CExpr, Compiler
 
@@ -570,33 +570,54 @@ class _Updates:
 def _evaluate_updates(prog: _Program, cmd: _Cmd, packed: np.ndarray) -> _Updates:
     sub = _Cols(packed, prog.var)
     n = packed.shape[0]
-    total = np.zeros(n)
+    total = 0.0
     probs, targets = [], []
     for pe, assigns in cmd.updates:
-        p = np.broadcast_to(np.asarray(pe.fn(sub), np.float64), (n,))
-        if (p < 0).any():
-            k = int(np.flatnonzero(p < 0)[0])
-            raise _state_error(prog, cmd, packed, k, f"the update probability "
-                                                     f"{float(p[k])!r} is negative")
-        total = total + p
+        if pe.is_const:
+            pc = float(pe.const)
+            if pc < 0:
+                raise _state_error(prog, cmd, packed, 0, f"the update probability {pc!r} is "
+                                                         f"negative")
+            p = np.full(n, pc)
+            total = total + pc
+        else:
+            p = np.broadcast_to(np.asarray(pe.fn(sub), np.float64), (n,))
+            if (p < 0).any():
+                k = int(np.flatnonzero(p < 0)[0])
+                raise _state_error(prog, cmd, packed, k, f"the update probability "
+                                                         f"{float(p[k])!r} is negative")
+            total = total + p
         tgt = packed.copy() if assigns else packed
         for v, e in assigns:
-            val = np.broadcast_to(np.asarray(e.fn(sub), np.int64), (n,))
-            bad = (val < v.low) | (val > v.high)
-            if bad.any():
-                k = int(np.flatnonzero(bad)[0])
-                raise _state_error(prog, cmd, packed, k,
-                                   f"variable {v.name} gets the value {int(val[k])} outside "
-                                   f"its range [{v.low}..{v.high}]")
+            if e.is_const:
+                val = int(e.const)
+                if not v.low <= val <= v.high:
+                    raise _state_error(prog, cmd, packed, 0,
+                                       f"variable {v.name} gets the value {val} outside its "
+                                       f"range [{v.low}..{v.high}]")
+            else:
+                val = np.asarray(e.fn(sub), np.int64)
+                bad = (val < v.low) | (val > v.high)
+                if bad.any():
+                    k = int(np.flatnonzero(np.broadcast_to(bad, (n,)))[0])
+                    vk = int(np.broadcast_to(val, (n,))[k])
+                    raise _state_error(prog, cmd, packed, k,
+                                       f"variable {v.name} gets the value {vk} outside its "
+                                       f"range [{v.low}..{v.high}]")
             w = tgt[:, v.word]
             tgt[:, v.word] = (w & ~(v.mask << v.shift)) | ((val - v.low) << v.shift)
         probs.append(p)
         targets.append(tgt)
-    bad = ~(np.abs(total - 1.0) <= PROB_TOLERANCE)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        raise _state_error(prog, cmd, packed, k, f"the update probabilities sum to "
-                                                 f"{float(total[k])!r}, not 1")
+    if np.ndim(total) == 0:
+        if not abs(total - 1.0) <= PROB_TOLERANCE:
+            raise _state_error(prog, cmd, packed, 0, f"the update probabilities sum to "
+                                                     f"{float(total)!r}, not 1")
+    else:
+        bad = ~(np.abs(total - 1.0) <= PROB_TOLERANCE)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise _state_error(prog, cmd, packed, k, f"the update probabilities sum to "
+                                                     f"{float(total[k])!r}, not 1")
     return _Updates(probs, targets)
 
 

@@ -9,6 +9,7 @@ naming the file, line and column, what was found and what was expected.
 from __future__ import annotations
 
 import re
+import threading
 from functools import lru_cache
 from importlib import resources
 
@@ -102,8 +103,7 @@ class _Build(_ExprBuild):
         raise _Invalid("invariants are only allowed in PTAs, which mcadas does not support",
                        unsupported=True)
 
-    @v_args(inline=True, meta=True)
-    def module(self, meta, name, *items):
+    def module(self, name, *items):
         vars_ = tuple(i for i in items if isinstance(i, P.Variable))
         cmds = tuple(i for i in items if isinstance(i, P.Command))
         return ("module", P.Module(str(name), vars_, cmds, _pos(name)))
@@ -114,9 +114,8 @@ class _Build(_ExprBuild):
     def rename(self, a, b):
         return (str(a), str(b), _pos(a))
 
-    @v_args(inline=True, meta=True)
-    def command(self, meta, action, guard, arrow, updates):
-        pos = P.Position(meta.line, meta.column) if not meta.empty else _pos(arrow)
+    def command(self, lsqb, action, guard, arrow, updates):
+        pos = _pos(lsqb)
         return P.Command(None if action is None else str(action), guard, tuple(updates), pos)
 
     def single_update(self, assignments):
@@ -140,21 +139,17 @@ class _Build(_ExprBuild):
     def init_block(self, expr):
         return ("init", expr)
 
-    @v_args(inline=True, meta=True)
-    def rewards(self, meta, name, *items):
-        pos = None if meta.empty else P.Position(meta.line, meta.column)
+    def rewards(self, kw, name, *items):
+        pos = _pos(kw)
         return ("rewards", P.RewardStructure(None if name is None else str(name)[1:-1],
                                              tuple(items), pos))
 
-    @v_args(inline=True, meta=True)
-    def state_reward(self, meta, guard, value):
-        return P.RewardItem(guard, value, False, None,
-                            None if meta.empty else P.Position(meta.line, meta.column))
+    def state_reward(self, guard, value):
+        return P.RewardItem(guard, value, False, None, None)
 
-    @v_args(inline=True, meta=True)
-    def transition_reward(self, meta, action, guard, value):
+    def transition_reward(self, lsqb, action, guard, value):
         return P.RewardItem(guard, value, True, None if action is None else str(action),
-                            None if meta.empty else P.Position(meta.line, meta.column))
+                            _pos(lsqb))
 
     def program(self, *items):
         return list(items)
@@ -163,8 +158,9 @@ class _Build(_ExprBuild):
 @lru_cache(maxsize=1)
 def _lark() -> lark.Lark:
     grammar = resources.files(__package__).joinpath("grammar.lark").read_text()
+    # the transformer runs inside the LALR parser: no parse tree is built (about twice as fast)
     return lark.Lark(grammar, parser="lalr", lexer="basic", start="program",
-                     maybe_placeholders=True, propagate_positions=True)
+                     maybe_placeholders=True, transformer=_Build())
 
 
 _READABLE = {"ARROW": "'->'", "PRIMED": "an assignment x'", "DOTDOT": "'..'",
@@ -202,6 +198,7 @@ def _syntax_error(text: str, e: UnexpectedInput, source: str):
     return _error(source, line, col, msg, text)
 
 
+_LOCK = threading.Lock()
 _SYSTEM = re.compile(r"\bsystem\b(.*?)\bendsystem\b", re.S)
 
 
@@ -252,15 +249,19 @@ def parse_prism(text: str, *, source: str = "model") -> P.Program:
         system = (m.group(1), text.count("\n", 0, m.start()) + 1)
         text = text[:m.start()] + re.sub(r"[^\n]", " ", text[m.start():m.end()]) + \
             text[m.end():]
+    parser = _lark()
+    build = parser.options.transformer
     try:
-        tree = _lark().parse(text)
+        with _LOCK:     # one transformer instance collects the positions of one parse
+            build.positions = {}
+            try:
+                items = parser.parse(text)
+            finally:
+                positions, build.positions = build.positions, {}
     except UnexpectedInput as e:
         raise _syntax_error(text, e, source) from None
-    build = _Build()
-    try:
-        items = build.transform(tree)
-    except VisitError as ve:
-        inv = ve.orig_exc
+    except (VisitError, _Invalid) as ve:
+        inv = ve.orig_exc if isinstance(ve, VisitError) else ve
         if isinstance(inv, _Invalid):
             tok = inv.token
             line, col = getattr(tok, "line", None), getattr(tok, "column", None)
@@ -269,7 +270,7 @@ def parse_prism(text: str, *, source: str = "model") -> P.Program:
                 raise UnsupportedError(f"{where}: {inv}") from None
             raise _error(source, line, col, str(inv), text) from None
         raise
-    return _assemble(items, text, source, build.positions, system)
+    return _assemble(items, text, source, positions, system)
 
 
 def _strip_comments_keep_lines(text: str) -> str:
