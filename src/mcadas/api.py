@@ -53,10 +53,23 @@ def load_model(path, *, constants: dict | None = None, **kw):
     return _load_explicit(path, **kw)
 
 
+def _first_reward_structure(node):
+    import dataclasses
+
+    def go(n):
+        if isinstance(n, A.RewardOp) and n.reward is None and not n.steps:
+            n = dataclasses.replace(n, reward=1)
+        return A._map_children(n, go)
+    return go(node)
+
+
 def _with_model_symbols(model, node, constants):
     """Expand the model's formulas in a property and add the model's constants (PRISM)."""
     from .prism import model_symbols
     mconsts, formulas = model_symbols(model)
+    if getattr(model, "__dict__", {}).get("_prism") and len(model.rewards) > 1:
+        # PRISM: R=? without a name means the first reward structure of the file
+        node = _first_reward_structure(node)
     if formulas:
         for _ in range(len(formulas) + 1):
             new = A.substitute(node, formulas)
