@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -54,7 +55,8 @@ def _collect(args):
     files = list(args.props)
     items = []
     for t in args.properties:
-        if Path(t).suffix.lower() in PROPERTY_FILE_EXTENSIONS and Path(t).is_file():
+        if Path(t).suffix.lower() in PROPERTY_FILE_EXTENSIONS and \
+                re.fullmatch(r"[\w./\\:+-]+", t):
             files.append(t)
         else:
             items.append((t, t, None))
