@@ -50,6 +50,7 @@ ALLOWED = {
     # assertions for users' test suites: the facade and the language, never the domain
     "mcadas.testing": {"mcadas.testing", "mcadas.api", "mcadas.pctl", "mcadas.results",
                        "mcadas.models", "mcadas.errors"},
+    "mcadas.interop": {"mcadas.interop", "mcadas.models", "mcadas.errors"},
     "mcadas.prism": {"mcadas.prism", "mcadas.pctl", "mcadas.models", "mcadas.errors",
                      "mcadas.progress"},
     "mcadas.errors": set(),
@@ -110,7 +111,8 @@ def test_runtime_dependencies_are_the_four():
     import sys
     stdlib = set(sys.stdlib_module_names)
     extra = third_party - stdlib - {"mcadas", "numpy", "scipy", "lark", "networkx",
-                                    "matplotlib", "dask", "distributed", "pandas", "mpl_toolkits"}
+                                    "matplotlib", "dask", "distributed", "pandas", "mpl_toolkits",
+                                    "stormpy"}  # stormpy: mcadas.interop only, lazily
     assert not extra, f"unexpected dependencies: {sorted(extra)}"
 
 
