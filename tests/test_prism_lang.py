@@ -369,3 +369,22 @@ def test_assigning_another_modules_variable():
            "module b y:bool; [] true -> true; endmodule"
     with pytest.raises(PrismError, match="module a assigns variable y of module b"):
         build(parse_prism(text))
+
+
+def test_generated_files_parse_through_templates_to_the_same_program(monkeypatch):
+    """Files with many single-line commands parse each command shape once; the program is
+    the one the full parser gives (numbers, actions, line positions)."""
+    import mcadas.prism.parser as pp
+    rows = "\n".join(f"  [a] s={i} & v={i % 7} -> 0.{i % 9 + 1} : (s'={(i + 1) % 400}) + "
+                     f"1-0.{i % 9 + 1} : (v'={(i * 3) % 7}) & (s'=0);  // row {i}"
+                     for i in range(400))
+    text = f"mdp\nmodule m\n  s : [0..399];\n  v : [0..6];\n{rows}\n  [] s=0 -> true;\n" \
+           f"endmodule\nrewards [a] s>0 : 1.5e0; endrewards\n"
+    assert text.count("->") >= pp.FAST_MIN
+    fast = parse_prism(text)
+    monkeypatch.setattr(pp, "FAST_MIN", 10**9)
+    full = parse_prism(text)
+    assert fast == full
+    assert [c.pos.line for c in fast.modules[0].commands] == \
+        [c.pos.line for c in full.modules[0].commands] == list(range(5, 406))
+    assert build(fast).n_states == build(full).n_states

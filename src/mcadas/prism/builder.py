@@ -634,6 +634,13 @@ def build_program(program: P.Program, constants: Mapping[str, object] | None = N
                   fix_deadlocks: bool = True, valuations: bool = True,
                   info: BuildInfo | None = None, progress: bool | None = None):
     """Build the explicit model of a parsed PRISM program.  See :func:`mcadas.prism.build`."""
+    from .parser import _no_gc
+    with _no_gc():
+        return _build_program(program, constants, fix_deadlocks=fix_deadlocks,
+                              valuations=valuations, info=info, progress=progress)
+
+
+def _build_program(program, constants, *, fix_deadlocks, valuations, info, progress):
     import time
 
     t0 = time.perf_counter()

@@ -159,7 +159,7 @@ class _Build(_ExprBuild):
 def _lark() -> lark.Lark:
     grammar = resources.files(__package__).joinpath("grammar.lark").read_text()
     # the transformer runs inside the LALR parser: no parse tree is built (about twice as fast)
-    return lark.Lark(grammar, parser="lalr", lexer="basic", start="program",
+    return lark.Lark(grammar, parser="lalr", lexer="basic", start=["program", "command"],
                      maybe_placeholders=True, transformer=_Build())
 
 
@@ -243,6 +243,27 @@ def parse_prism(text: str, *, source: str = "model") -> P.Program:
     """
     if not isinstance(text, str):
         raise TypeError(f"PRISM text must be a str, not {type(text).__name__}")
+    with _no_gc():
+        return _parse(text, source)
+
+
+class _no_gc:
+    """Suspend the cyclic garbage collector: parsing and building allocate millions of small
+    acyclic objects, and full collections over them cost more than the work itself."""
+
+    def __enter__(self):
+        import gc
+        self.was = gc.isenabled()
+        gc.disable()
+
+    def __exit__(self, *exc):
+        import gc
+        if self.was:
+            gc.enable()
+        return False
+
+
+def _parse(text: str, source: str) -> P.Program:
     system = None
     m = _SYSTEM.search(_strip_comments_keep_lines(text))
     if m:
@@ -255,7 +276,15 @@ def parse_prism(text: str, *, source: str = "model") -> P.Program:
         with _LOCK:     # one transformer instance collects the positions of one parse
             build.positions = {}
             try:
-                items = parser.parse(text)
+                fast = _fast_commands(text, parser) if text.count("->") >= FAST_MIN \
+                    else None
+                if fast is not None:
+                    text_for_lark, fast = fast
+                else:
+                    text_for_lark = text
+                items = parser.parse(text_for_lark, start="program")
+                if fast:
+                    items = _merge_fast(items, fast)
             finally:
                 positions, build.positions = build.positions, {}
     except UnexpectedInput as e:
@@ -271,6 +300,125 @@ def parse_prism(text: str, *, source: str = "model") -> P.Program:
             raise _error(source, line, col, str(inv), text) from None
         raise
     return _assemble(items, text, source, positions, system)
+
+
+#: files with at least this many commands parse single-line commands through templates
+FAST_MIN = 300
+_CMD_LINE = re.compile(r"[ \t]*\[[ \t]*[A-Za-z0-9_]*[ \t]*\][^;]*->[^;]*;[ \t]*$")
+_NUMBER = re.compile(r"(?<![\w.])(?:([0-9]*\.[0-9]+(?:[eE][-+]?[0-9]+)?|[0-9]+[eE][-+]?[0-9]+)|"
+                     r"([0-9]+))(?![\w.])")
+_MODULE_SPAN = re.compile(r"\bmodule\b.*?\bendmodule\b", re.S)
+
+
+def _fast_commands(text: str, parser):
+    """Generated files (one command per table row) repeat a few command shapes with other
+    numbers.  Each single-line command is parsed once per *shape* (its numbers replaced by
+    placeholders) and the numbers are put back, so a 13,000-command file costs a few lark
+    parses.  Returns (the text without those lines, {module span index: [(line, Command)]}),
+    or None when the file has few such lines.  Identifier positions in error messages are then
+    the command's position."""
+    stripped = _strip_comments_keep_lines(text)
+    if "/*" in text:
+        return None
+    spans = [(stripped.count("\n", 0, m.start()) + 1, stripped.count("\n", 0, m.end()) + 1)
+             for m in _MODULE_SPAN.finditer(stripped)]
+    if not spans:
+        return None
+    lines = stripped.split("\n")
+    out_lines = text.split("\n")
+    cache: dict[str, P.Command] = {}
+    found: dict[int, list] = {}
+    n = 0
+    si = 0
+    for line, raw in enumerate(lines, start=1):
+        if "->" not in raw or not _CMD_LINE.match(raw):
+            continue
+        while si < len(spans) and spans[si][1] < line:
+            si += 1
+        if si >= len(spans) or not spans[si][0] < line < spans[si][1]:
+            continue
+        raw = lines[line - 1]
+        values = []
+
+        def ph(mm):
+            values.append(mm.group(0))
+            return f"__R{len(values) - 1}__" if mm.group(1) else f"__I{len(values) - 1}__"
+        shape = _NUMBER.sub(ph, raw.strip())
+        cmd = cache.get(shape)
+        if cmd is None:
+            try:
+                cmd = parser.parse(shape, start="command")
+            except Exception:
+                continue        # let the full parse report it with its position
+            cache[shape] = cmd
+        mapping = {}
+        for i, v in enumerate(values):
+            if "." in v or "e" in v.lower():
+                mapping[f"__R{i}__"] = A.RealLiteral(float(v))
+            else:
+                mapping[f"__I{i}__"] = A.IntLiteral(int(v))
+        col = raw.index("[") + 1
+        found.setdefault(si, []).append((line, _instantiate(cmd, mapping, line, col)))
+        out_lines[line - 1] = ""
+        n += 1
+    if not n:
+        return None
+    return "\n".join(out_lines), found
+
+
+_FIELDS: dict = {}
+_LEAVES = (A.IntLiteral, A.RealLiteral, A.BoolLiteral)
+
+
+def _subst(n, mp):
+    """Replace placeholder identifiers (a lean :func:`mcadas.pctl.ast.substitute`)."""
+    t = type(n)
+    if t is A.Ident:
+        return mp.get(n.name, n)
+    if t in _LEAVES:
+        return n
+    names = _FIELDS.get(t)
+    if names is None:
+        import dataclasses
+        names = _FIELDS[t] = tuple(f.name for f in dataclasses.fields(t))
+    kw = {}
+    changed = False
+    for name in names:
+        v = getattr(n, name)
+        if isinstance(v, A.Node):
+            nv = _subst(v, mp)
+        elif type(v) is tuple:
+            nv = tuple(_subst(x, mp) if isinstance(x, A.Node) else x for x in v)
+        else:
+            nv = v
+        changed |= nv is not v and nv != v
+        kw[name] = nv
+    return t(**kw) if changed else n
+
+
+def _instantiate(cmd: P.Command, mapping, line, col) -> P.Command:
+    def e(x):
+        return None if x is None else _subst(x, mapping)
+    ups = tuple(P.Update(e(u.prob), tuple((v, e(val)) for v, val in u.assignments))
+                for u in cmd.updates)
+    return P.Command(cmd.action, e(cmd.guard), ups, P.Position(line, col))
+
+
+def _merge_fast(items, fast):
+    """Put the template-parsed commands back into their modules, in line order."""
+    out = []
+    k = -1
+    for item in items:
+        if item[0] in ("module", "renamed"):
+            k += 1
+        if item[0] == "module" and k in fast:
+            mod = item[1]
+            cmds = sorted([(c.pos.line if c.pos else 0, c) for c in mod.commands] + fast[k],
+                          key=lambda x: x[0])
+            item = ("module", P.Module(mod.name, mod.variables, tuple(c for _, c in cmds),
+                                       mod.pos))
+        out.append(item)
+    return out
 
 
 def _strip_comments_keep_lines(text: str) -> str:

@@ -1,0 +1,177 @@
+"""Building PRISM-language models: mcadas's native builder vs Storm's (stormpy) on the same file
+in the same run.
+
+Each build runs in its own child process (one at a time, so peak memory is the child's own;
+``ru_maxrss`` of the child), parse + explicit build only: mcadas ``mcadas.prism.load_prism``
+(with state valuations), Storm ``stormpy.build_model`` with all labels and reward models (and
+state valuations, so both build the same things).  Models: QVBS instances from 1e5 to 1e7
+states and a generated ADAS scenario file with thousands of commands (one per lookup-table
+row, ``mcadas adas build --prism``), or a synthetic table-driven file of the same shape.
+
+    python benchmarks/bench_build_prism.py                # the default set
+    python benchmarks/bench_build_prism.py --only consensus-6 --repeat 1
+    python benchmarks/bench_build_prism.py --list
+
+Prints one line per model: states, transitions, mcadas time and RSS, Storm time and RSS, the
+ratios, and mcadas's states per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from _common import SHARED
+
+QVBS = SHARED / "qvbs-src" / "ahartmanns+qcomp" / "benchmarks"
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+# name, file (relative to QVBS), constants
+MODELS = [
+    ("crowds-5-10", "dtmc/crowds/crowds.prism", {"TotalRuns": 5, "CrowdSize": 10}),
+    ("nand-20-4", "dtmc/nand/nand.prism", {"N": 20, "K": 4}),
+    ("zeroconf-1000-4-f", "mdp/zeroconf/zeroconf.prism", {"N": 1000, "K": 4, "reset": False}),
+    ("wlan-4", "mdp/wlan/wlan.4.prism", {"COL": 0}),
+    ("firewire-f-36-200", "mdp/firewire/firewire.false.prism", {"delay": 36, "deadline": 200}),
+    ("eajs-4", "mdp/eajs/eajs.4.prism", {"energy_capacity": 200, "B": 9}),
+    ("consensus-6-2", "mdp/consensus/consensus.6.prism", {"K": 2}),
+    ("csma-3-4", "mdp/csma/csma.3-4.prism", {}),
+    ("wlan-5", "mdp/wlan/wlan.5.prism", {"COL": 0}),
+    ("firewire-t-3-800", "mdp/firewire/firewire.true.prism", {"delay": 3, "deadline": 800}),
+    ("nand-60-1", "dtmc/nand/nand.prism", {"N": 60, "K": 1}),
+    ("crowds-6-20", "dtmc/crowds/crowds.prism", {"TotalRuns": 6, "CrowdSize": 20}),
+]
+
+_CHILD = r"""
+import json, resource, sys, time, warnings
+warnings.simplefilter("ignore")
+tool, path, consts = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+t0 = time.perf_counter()
+if tool == "mcadas":
+    from mcadas.prism import load_prism
+    m = load_prism(path, consts)
+    out = {"states": m.n_states, "choices": m.n_choices, "transitions": m.n_transitions}
+else:
+    import stormpy
+    prog = stormpy.parse_prism_program(path)
+    if consts:
+        spec = ",".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}"
+                        for k, v in consts.items())
+        prog = stormpy.io.instantiate_constants(prog, spec)[0]
+    opts = stormpy.BuilderOptions(build_full=True)
+    opts.set_build_state_valuations()
+    opts.set_build_choice_labels(True)
+    opts.set_build_all_labels()
+    opts.set_build_all_reward_models()
+    m = stormpy.build_model(prog, options=opts)
+    out = {"states": m.nr_states, "choices": m.nr_choices, "transitions": m.nr_transitions}
+out["seconds"] = time.perf_counter() - t0
+out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps(out))
+"""
+
+
+def run_child(tool, path, consts, timeout):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
+    try:
+        p = subprocess.run([sys.executable, "-c", _CHILD, tool, str(path), json.dumps(consts)],
+                           capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return {"error": f"timeout {timeout}s"}
+    if p.returncode != 0:
+        return {"error": (p.stderr.strip().splitlines() or ["?"])[-1][:120]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def scenario_file(folder: Path) -> Path:
+    """The ADAS MDP of the headline scenario written by ``mcadas adas build --prism``, or, if
+    that is not available, a synthetic table-driven file with 13,000 commands."""
+    out = folder / "scenario.nm"
+    try:
+        from mcadas.cli import main
+        rc = main(["adas", "build", "--driver", "average", "--v0", "25", "--v1", "15",
+                   "--x1", "50", "--assist", "--prism", str(out)])
+        if rc == 0 and out.exists():
+            return out
+    except SystemExit:
+        pass
+    except Exception:  # noqa: BLE001 - fall back to the synthetic file
+        pass
+    return synthetic_scenario(folder / "synthetic.nm", 13_000)
+
+
+def synthetic_scenario(path: Path, n_commands: int) -> Path:
+    """A lookup-table-shaped MDP: one command per (mode, lane, dist, v) row, like the
+    generated ADAS files (guards that are conjunctions of equalities)."""
+    lines = ["mdp", "module car", "  mode : [1..2] init 1;", "  lane : [1..2] init 1;",
+             "  dist : [0..80] init 40;", "  v : [15..34] init 25;", "  crashed : bool;",
+             "  t : [0..40] init 0;"]
+    k = 0
+    for mode in (1, 2):
+        for lane in (1, 2):
+            for dist in range(1, 81):
+                for v in range(15, 35):
+                    if k >= n_commands:
+                        break
+                    p = ((dist * 7 + v * 3) % 90 + 5) / 100
+                    nd = max(0, dist - (v - 15) // 5 - 1)
+                    nv = min(34, max(15, v + (1 if dist > 40 else -1)))
+                    lines.append(
+                        f"  [a{mode}] mode={mode} & lane={lane} & !crashed & dist={dist} & "
+                        f"v={v} & t<40 -> {p:.2f} : (dist'={nd}) & (v'={nv}) & (t'=t+1) & "
+                        f"(mode'={3 - mode}) + {1 - p:.2f} : (lane'={3 - lane}) & "
+                        f"(t'=t+1) & (crashed'={'true' if dist < 3 else 'false'});")
+                    k += 1
+    lines.append("endmodule")
+    lines.append('label "crash" = crashed;')
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", action="append", help="model name(s) to run")
+    ap.add_argument("--skip-storm", action="store_true")
+    ap.add_argument("--timeout", type=float, default=1800)
+    ap.add_argument("--list", action="store_true")
+    args = ap.parse_args(argv)
+    if args.list:
+        for name, f, c in MODELS:
+            print(name, f, c)
+        return 0
+    if not QVBS.is_dir():
+        print(f"QVBS sources not found at {QVBS}", file=sys.stderr)
+        return 1
+    todo = [(n, QVBS / f, c) for n, f, c in MODELS if not args.only or n in args.only]
+    with tempfile.TemporaryDirectory() as d:
+        if not args.only or "scenario" in args.only:
+            todo.append(("scenario", scenario_file(Path(d)), {}))
+        print(f"{'model':<20} {'states':>10} {'trans':>11} {'mcadas s':>9} {'MB':>7} "
+              f"{'Storm s':>9} {'MB':>7} {'time x':>7} {'mem x':>6} {'states/s':>10}")
+        for name, path, consts in todo:
+            a = run_child("mcadas", path, consts, args.timeout)
+            b = {"error": "skipped"} if args.skip_storm else \
+                run_child("storm", path, consts, args.timeout)
+            if "error" in a:
+                print(f"{name:<20} mcadas: {a['error']}")
+                continue
+            same = "" if "error" in b or (b["states"], b["transitions"]) == \
+                (a["states"], a["transitions"]) else "  COUNTS DIFFER"
+            st = f"{b['seconds']:9.2f} {b['rss_mb']:7.0f} {a['seconds'] / b['seconds']:7.2f} " \
+                 f"{a['rss_mb'] / b['rss_mb']:6.2f}" if "error" not in b else \
+                f"{b['error'][:33]:>33}"
+            print(f"{name:<20} {a['states']:>10,} {a['transitions']:>11,} {a['seconds']:9.2f} "
+                  f"{a['rss_mb']:7.0f} {st} {a['states'] / a['seconds']:10,.0f}{same}",
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
