@@ -50,8 +50,12 @@ def register(adas_parser, sub) -> None:
                    "(comma-separated subset of suggest,accel,steer, or none; default all)")
     b.add_argument("--gamma", type=float, default=0.1,
                    help="probability that the driver follows a suggestion (default 0.1)")
-    b.add_argument("-o", "--output", required=True, metavar="OUT",
+    b.add_argument("-o", "--output", metavar="OUT",
                    help="output file: .npz, .tra or .drn")
+    b.add_argument("--prism", metavar="MODEL.pm",
+                   help="also (or instead) write the model as a PRISM-language file in the "
+                        "original generator's style, one command per table row (PRISM and "
+                        "Storm read it; mcadas builds it back to the same model)")
     b.set_defaults(func=cmd_build)
 
     # ---- verify
@@ -228,20 +232,30 @@ def cmd_build(args) -> int:
     from ..adas.driver import build_human_dtmc
     from ..models.io import save_model
 
-    out = Path(args.output)
-    if out.suffix.lower() not in (".npz", ".tra", ".drn"):
+    if args.output is None and args.prism is None:
+        raise UserError("give -o OUT (.npz, .tra, .drn) and/or --prism MODEL.pm")
+    out = None if args.output is None else Path(args.output)
+    if out is not None and out.suffix.lower() not in (".npz", ".tra", ".drn"):
         raise UserError(f"{out}: unknown model format {out.suffix or '(none)'!r}; "
                         f"use .npz, .tra or .drn")
     sc = _scenario(args)
     if args.assist is None:
         tables = _tables(args.tables, assist=False)
-        model = build_human_dtmc(sc, tables)
         what = "human DTMC"
     else:
         iv = _interventions(args.assist, args.gamma)
         tables = _tables(args.tables, assist=iv.steer)
-        model = build_adas_mdp(sc, tables, iv)
         what = "ADAS MDP"
+    if args.prism is not None:
+        from ..adas.prism_writer import adas_prism, human_prism
+        text = human_prism(sc, tables) if args.assist is None else adas_prism(sc, tables, iv)
+        _write_text_atomic(Path(args.prism), text)
+        print(f"{what} {sc}: {text.count('->'):,} commands -> {args.prism} (PRISM language; "
+              f"tables: {tables.source})")
+        if out is None:
+            return 0
+    model = build_human_dtmc(sc, tables) if args.assist is None else \
+        build_adas_mdp(sc, tables, iv)
     files = save_model(model, out)
     size = f"{model.n_states} states, "
     if model.is_mdp:
@@ -250,6 +264,22 @@ def cmd_build(args) -> int:
     print(f"{what} {sc}: {size} -> {', '.join(str(f) for f in files)} "
           f"(tables: {tables.source})")
     return 0
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".",
+                               prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def cmd_verify(args) -> int:
