@@ -96,8 +96,10 @@ def scenario_file(folder: Path) -> Path:
     out = folder / "scenario.nm"
     try:
         from mcadas.cli import main
+        tables = SHARED / "reference" / "cbc_adas" / "tables" / "adas_v5"
+        extra = ["--tables", str(tables)] if tables.is_dir() else []
         rc = main(["adas", "build", "--driver", "average", "--v0", "25", "--v1", "15",
-                   "--x1", "50", "--assist", "--prism", str(out)])
+                   "--x1", "50", "--assist", "--prism", str(out), *extra])
         if rc == 0 and out.exists():
             return out
     except SystemExit:
