@@ -113,3 +113,8 @@ class MissingDependencyError(UserError, ImportError):
     def __init__(self, message: str, *, package: str):
         super().__init__(message)
         self.package = package
+
+
+class UndefinedError(PropertyError):
+    """A value that does not exist, e.g. a conditional probability whose condition has
+    probability 0 under every scheduler."""

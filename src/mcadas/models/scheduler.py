@@ -115,3 +115,73 @@ class StepScheduler:
         return {"kind": "step-dependent", "bound": self.bound, "first": self.first.tolist(),
                 "changes": [{"step": j, "states": s.tolist(), "choices": c.tolist()}
                             for j, (s, c) in enumerate(self.changes, start=1)]}
+
+
+@dataclass(frozen=True, eq=False)
+class MemoryScheduler:
+    """A deterministic scheduler with finite memory (conditional and lexicographic queries).
+
+    The memory is a *mode*: which of the query's objectives have already been decided on the
+    path so far (e.g. ``goal open, condition open``); ``modes`` names them.  A *memory state*
+    is a pair (model state, mode); ``state``, ``mode`` and ``choices`` give, per memory
+    state, the model state, the index into ``modes`` and the local choice played there.
+    ``chain`` is the Markov chain the scheduler induces on the reachable memory states (row
+    stochastic, ``len(state)`` square) and ``initial`` its initial memory state(s).  Once
+    every objective is decided the mode is ``decided`` and the choice no longer matters (the
+    first choice is played).
+    """
+
+    modes: tuple
+    state: np.ndarray
+    mode: np.ndarray
+    choices: np.ndarray
+    chain: object
+    initial: np.ndarray
+
+    @property
+    def n_memory_states(self) -> int:
+        return int(self.state.size)
+
+    def choice(self, state: int, mode=0) -> int:
+        """The choice at ``state`` in ``mode`` (an index into :attr:`modes` or its name)."""
+        m = self.modes.index(mode) if isinstance(mode, str) else int(mode)
+        hit = np.flatnonzero((self.state == state) & (self.mode == m))
+        if not hit.size:
+            raise KeyError(f"state {state} is not reached in mode {self.modes[m]!r}")
+        return int(self.choices[hit[0]])
+
+    def memoryless_choices(self, n_states: int, fallback=None) -> np.ndarray:
+        """A memoryless projection: the choice of each state's first memory state (used
+        for display; exact when every state is reached in one mode only)."""
+        out = np.zeros(n_states, np.int64) if fallback is None else np.array(fallback)
+        order = np.argsort(self.mode, kind="stable")[::-1]   # first mode wins
+        out[self.state[order]] = self.choices[order]
+        return out
+
+    def needs_memory(self) -> bool:
+        """Whether some model state is played differently in two live modes."""
+        live = np.array([m != "decided" for m in self.modes])[self.mode]
+        s, c = self.state[live], self.choices[live]
+        if not s.size:
+            return False
+        key = np.unique(np.stack([s, c]), axis=1)
+        return np.unique(key[0]).size < key.shape[1]
+
+    def induced_dtmc(self, model):
+        """The DTMC on the memory states, with the model's labels, state rewards and
+        valuations carried over (re-check properties on it)."""
+        from .model import Dtmc, RewardModel
+
+        st = self.state
+        labels = {k: np.asarray(v)[st] for k, v in model.labels.items()}
+        rewards = {k: RewardModel(np.asarray(r.state)[st], None)
+                   for k, r in model.rewards.items() if r.state is not None}
+        val = model.valuations.subset(st) if model.valuations is not None else None
+        return Dtmc(self.chain, initial_states=self.initial, labels=labels, rewards=rewards,
+                    valuations=val)
+
+    def to_json(self) -> dict:
+        return {"kind": "memory", "modes": list(self.modes),
+                "initial": self.initial.tolist(),
+                "table": [{"state": int(s), "mode": self.modes[int(m)], "choice": int(c)}
+                          for s, m, c in zip(self.state, self.mode, self.choices)]}

@@ -429,20 +429,53 @@ def _path_probabilities(path, opt, checker: Checker) -> _Values:
 
 
 def _conditional(path: A.Conditional, opt, checker: Checker) -> _Values:
-    """P(goal | cond) for unbounded reachability goal and condition on a DTMC."""
+    """P(goal | cond): on a DTMC per state for F a || F b (three solves); otherwise (MDPs,
+    until and step-bounded objectives) at the initial states through the product with the
+    objectives' automata (engine.conditional_mdp)."""
     model = checker.model
-    if model.is_mdp:
-        raise UnsupportedError("conditional probabilities (P [... || ...]) on MDPs are not "
-                               "supported yet")
     g, c = path.path, path.condition
-    if not (isinstance(g, A.Eventually) and isinstance(c, A.Eventually)
+    if (not model.is_mdp and isinstance(g, A.Eventually) and isinstance(c, A.Eventually)
             and g.bound is None and c.bound is None):
-        raise UnsupportedError("conditional probabilities are supported for F a || F b "
-                               "(unbounded reachability) only")
-    a = checker._mask(g.operand)
-    b = checker._mask(c.operand)
-    r = engine.conditional_reachability(model, a, b, env=checker.env)
-    return _Values.of(r)
+        a = checker._mask(g.operand)
+        b = checker._mask(c.operand)
+        return _Values.of(engine.conditional_reachability(model, a, b, env=checker.env))
+    from ..engine.conditional_mdp import conditional_probabilities
+    goal = _path_objective(g, checker, "goal")
+    cond = _path_objective(c, checker, "condition")
+    r = conditional_probabilities(model, goal, cond, opt=opt, env=checker.env,
+                                  scheduler=checker.want_scheduler and model.is_mdp)
+    out = _Values.of(r.result)
+    if model.is_mdp:
+        out.notes = out.notes + ("values only at the initial states (conditional on an "
+                                 "MDP)",) if model.n_states > model.initial_states.size \
+            else out.notes
+    return out
+
+
+def _path_objective(path, checker: Checker, what: str):
+    """``F a``, ``a U b`` and their ``<=k`` forms as an engine PathObjective."""
+    from ..engine.product import PathObjective
+
+    n = checker.model.n_states
+    if isinstance(path, A.Eventually):
+        left, right = np.ones(n, bool), checker._mask(path.operand)
+    elif isinstance(path, A.Until):
+        left, right = checker._mask(path.left), checker._mask(path.right)
+    else:
+        raise UnsupportedError(f"the {what} of a conditional query must be F, U, F<=k or "
+                               f"U<=k; got '{path}'")
+    window = _step_window(path.bound, checker)
+    if window is None:
+        return PathObjective(left, right)
+    lo, k = window
+    if lo:
+        raise UnsupportedError(f"lower step bounds are not supported in conditional queries "
+                               f"('{path}')")
+    if k is None:
+        return PathObjective(left, right)
+    if k < 0:   # an empty window: never holds
+        return PathObjective(np.zeros(n, bool), np.zeros(n, bool))
+    return PathObjective(left, right, k)
 
 
 def _robust(node, checker):

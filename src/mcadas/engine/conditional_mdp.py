@@ -1,0 +1,330 @@
+"""Conditional probabilities on MDPs: the optimum of P(goal and condition) / P(condition)
+over the schedulers with P(condition) > 0.  Formula-free (objectives are masks).
+
+Why not two separate optima: the ratio is not monotone in either probability, and a
+scheduler can raise it by making the condition rarer (design/algorithms.md section 12, T22).
+
+**The product.**  Both path objectives (``left U right``, ``F``, and their step-bounded forms)
+are tracked by automata (:mod:`mcadas.engine.product`); once the condition has failed the run
+is an *observation failure* (sink RESTART); once the condition holds and the goal is decided
+the run is a success (SUCC) or a failure (FAIL).  With the goal already decided and the
+condition open, or the condition holding and the goal open, the product goes on.  A stay
+forever in an end component fails every open objective (explicit "stop" rows).
+
+**The fractional program** (Dinkelbach's method).  For a number ``lam``, let
+``g(lam) = max_sigma P_sigma(SUCC) + lam * P_sigma(RESTART)``, a maximal expected
+terminal value (sinks worth 1, 0 and ``lam``).  With ``N = P(SUCC)`` and ``D = P(SUCC or FAIL)``
+(the condition), ``g(lam) - lam = max_sigma N - lam * D``, which is positive exactly when some
+scheduler has a ratio ``N / D`` above ``lam``.  Starting from ``lam = 0``, solve for the
+optimal sigma, set ``lam`` to its ratio and repeat: the ratios increase strictly until no
+scheduler beats ``lam`` (finitely many memoryless schedulers of the product).  On models
+whose only cycles are self-loops (the ADAS MDPs) each solve is the exact acyclic backward
+pass, so the answer is exact; the result is the ratio of a concrete scheduler.
+
+**The restart method** (Baier, Klein, Klüppelholz, Märcker, TACAS 2014) for the other models:
+redirect the observation failures to the initial product state; then the conditional optimum
+is ``Pmax(F SUCC)`` in that MDP (schedulers that never satisfy the condition restart forever
+and get 0), solved with the sound machinery of :func:`until_probabilities` (end components
+collapsed; interval iteration or certified policy iteration), which gives [lower, upper].
+
+``Pmin`` is ``1 - Pmax`` of the negated goal under the same condition.  The optimal scheduler
+needs memory (the automata states): a :class:`~mcadas.models.scheduler.MemoryScheduler`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order
+
+from ..errors import ModelError, UndefinedError, UnsupportedError
+from ..models.scheduler import MemoryScheduler
+from . import graph
+from .env import NumericResult, SolverEnv, resolve_env
+from .product import FAILED, HOLDS, OPEN, PathObjective, build_product
+from .solvers import acyclic_layers
+from .system import make_system
+
+__all__ = ["PathObjective", "ConditionalResult", "conditional_probabilities",
+           "product_scheduler"]
+
+SUCC, FAIL, RESTART = 0, 1, 2
+_SYM = {OPEN: "open", HOLDS: "holds", FAILED: "failed"}
+
+
+@dataclass(frozen=True, eq=False)
+class ConditionalResult:
+    """The answer at the initial state(s).
+
+    ``result`` holds per-state arrays (NaN except at the initial states); ``condition``
+    and ``joint`` are P(condition) and P(goal and condition) under the optimal scheduler
+    (one entry per initial state); ``scheduler`` its memory scheduler (single initial state).
+    """
+
+    result: NumericResult
+    condition: np.ndarray
+    joint: np.ndarray
+    scheduler: MemoryScheduler | None
+    method: str
+
+
+def _classifier(negate: bool):
+    good, bad = (FAIL, SUCC) if negate else (SUCC, FAIL)
+
+    def classify(qs):
+        g, c = qs[0], qs[1]
+        out = np.full(g.shape, -1, np.int64)
+        out[c == FAILED] = RESTART
+        out[(c == HOLDS) & (g == HOLDS)] = good
+        out[(c == HOLDS) & (g == FAILED)] = bad
+        return out
+    return classify
+
+
+def _mode_names(product, names=("goal", "condition")):
+    def name(code):
+        c, qs = product.decode(code)
+        s = ", ".join(f"{nm} {_SYM[int(q)]}" for nm, q in zip(names, qs))
+        return s + (f", step {int(c)}" if product.cmax and c else "")
+    return name
+
+
+def conditional_probabilities(model, goal: PathObjective, condition: PathObjective, *,
+                              opt: str | None, env: SolverEnv | None = None,
+                              method: str = "auto", scheduler: bool = True
+                              ) -> ConditionalResult:
+    """opt over schedulers of P(goal | condition) at the initial states.
+
+    ``method``: ``auto`` (Dinkelbach with exact acyclic passes when the product has no cycles
+    other than self-loops, else the restart method), ``fractional`` or ``restart``.
+    Raises :class:`~mcadas.errors.UndefinedError` when every scheduler gives the condition
+    probability 0 at an initial state.
+    """
+    env = resolve_env(env)
+    if method not in ("auto", "fractional", "restart"):
+        raise ModelError(f"unknown conditional method {method!r} (auto, fractional, restart)")
+    if model.is_mdp and opt not in ("min", "max"):
+        raise UnsupportedError("a conditional query on an MDP needs Pmin=? or Pmax=?")
+    for o, what in ((goal, "goal"), (condition, "condition")):
+        for m in (o.left, o.right):
+            if np.asarray(m).dtype != np.bool_ or np.shape(m) != (model.n_states,):
+                raise ModelError(f"the {what} masks must be boolean of length "
+                                 f"{model.n_states}")
+    negate = opt == "min"
+    n = model.n_states
+    vals = np.full(n, np.nan)
+    lo = vals.copy()
+    hi = vals.copy()
+    cond_p, joint_p = [], []
+    accs, meths, iters, notes = [], [], 0, []
+    sched = None
+    init = model.initial_states
+    for s0 in init:
+        prod = build_product(model, (goal, condition), _classifier(negate), int(s0))
+        out = _solve_at(prod, env, method, model)
+        v, l, u, acc, meth, it, choice, N, D = out
+        if negate:
+            v, l, u = 1 - v, 1 - u, 1 - l
+            N = D - N
+        vals[s0], lo[s0], hi[s0] = v, l, u
+        cond_p.append(D)
+        joint_p.append(N)
+        accs.append(acc)
+        meths.append(meth)
+        iters += it
+        if scheduler and init.size == 1:
+            sched = product_scheduler(model, prod, choice, _mode_names(prod))
+    from .env import weakest
+    acc = weakest(*accs)
+    meth = "+".join(dict.fromkeys(meths))
+    notes.append("P(condition) under the optimal scheduler: " +
+                 ", ".join(f"{d:.6g}" for d in cond_p))
+    res = NumericResult(np.clip(vals, 0, 1), np.clip(lo, 0, 1), np.clip(hi, 0, 1), acc, meth,
+                        iters, sched, tuple(notes))
+    return ConditionalResult(res, np.array(cond_p), np.array(joint_p), sched, meth)
+
+
+def _solve_at(prod, env, method, model):
+    """(value, lower, upper, accuracy, method, iterations, product choice, N, D)."""
+    G = prod.graph
+    nl = prod.n_live
+    true = np.ones(G.n_states, bool)
+    psi_true = np.zeros(G.n_states, bool)
+    psi_true[nl + SUCC] = psi_true[nl + FAIL] = True
+    if nl:
+        _, qs = prod.decode(prod.mode)
+        psi_true[:nl] = qs[1] == HOLDS
+    if graph.prob0a(G, true, psi_true)[prod.init]:
+        raise UndefinedError("the conditional probability is undefined: every scheduler "
+                             "gives the condition probability 0")
+    if prod.init >= nl:   # decided in the initial state (condition holds there)
+        v = 1.0 if prod.init == nl + SUCC else 0.0
+        return (v, v, v, "exact", "conditional (precomputation)", 0,
+                np.zeros(0, np.int64), v, 1.0)
+    live = np.zeros(G.n_states, bool)
+    live[:nl] = True
+    system = make_system(G, live, np.zeros(G.n_states))
+    B = prod.sink_columns()[system.rows]
+    Bs = [np.asarray(B[:, j].toarray()).ravel() for j in range(3)]
+    layers = acyclic_layers(system) if method != "restart" else None
+    if layers is None and method == "fractional":
+        raise UnsupportedError("the fractional (exact) conditional method needs a model whose "
+                               "only cycles are self-loops; use method='restart'")
+    i0 = prod.init
+    if layers is not None:
+        return _dinkelbach(system, Bs, layers, i0)
+    return _restart(prod, env, i0, psi_true)
+
+
+class _AcyclicPlan:
+    """The exact backward pass of :func:`~mcadas.engine.solvers.acyclic_solve`, prepared once
+    for a system and reused with different right-hand sides: column 0 of ``b`` is optimised
+    (max), the other columns are evaluated under the chosen rows in the same pass."""
+
+    def __init__(self, system, layers):
+        A = system.A
+        rs = system.row_state
+        nr = graph.nnz_rows(A)
+        off = A.indices != rs[nr]
+        Aoff = sp.csr_matrix((A.data[off], A.indices[off], np.concatenate(
+            [[0], np.cumsum(np.bincount(nr[off], minlength=A.shape[0]))])), shape=A.shape)
+        row_layer = layers[rs]
+        self.order = order = np.argsort(row_layer, kind="stable")
+        Ap = Aoff[order]
+        den = system.offdiag[order]
+        rsp = rs[order]
+        local = order - system.gs[rsp]
+        edges = np.searchsorted(row_layer[order], np.arange(int(layers.max(initial=-1)) + 2))
+        self.blocks = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            a, b = int(a), int(b)
+            if a == b:
+                continue
+            owners = rsp[a:b]
+            starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
+            d = den[a:b]
+            dead = d <= 0
+            self.blocks.append((a, b, Ap[a:b], np.where(dead, 1.0, d)[:, None], dead,
+                                starts, owners[starts], local[a:b], np.diff(np.append(
+                                    starts, b - a))))
+        self.m = system.m
+
+    def run(self, bcols):
+        """``bcols``: rows x k right-hand sides.  Returns (values m x k, choice)."""
+        Bp = bcols[self.order]
+        X = np.zeros((self.m, Bp.shape[1]))
+        choice = np.zeros(self.m, np.int64)
+        for a, b, Ab, den, dead, starts, states, local, counts in self.blocks:
+            V = (Ab @ X + Bp[a:b]) / den
+            score = np.where(dead, -np.inf, V[:, 0])
+            red = np.maximum.reduceat(score, starts)
+            hit = score == np.repeat(red, counts)
+            idx = np.where(hit, np.arange(b - a), b - a)
+            first = np.minimum(np.minimum.reduceat(idx, starts), b - a - 1)
+            val = V[first]
+            val[np.isinf(red)] = 0.0
+            X[states] = val
+            choice[states] = local[first]
+        return X, choice
+
+
+def _dinkelbach(system, Bs, layers, i0):
+    b_succ, b_fail, b_rest = Bs
+    b_cond = b_succ + b_fail
+    plan = _AcyclicPlan(system, layers)
+    lam = 0.0
+    best = None
+    N = D = 0.0
+    it = 0
+    for it in range(1, 200):
+        X, ch = plan.run(np.column_stack([b_succ + lam * b_rest, b_succ, b_cond]))
+        n_, d_ = float(X[i0, 1]), float(X[i0, 2])
+        if d_ <= 0:
+            break   # a scheduler without the condition is optimal: nobody beats lam
+        r = n_ / d_
+        if best is not None and r <= lam:
+            break
+        best, N, D = ch, n_, d_
+        if r <= lam:
+            break
+        lam = r
+    if best is None or N == 0.0:
+        # the optimum is 0: any scheduler with P(condition) > 0 attains it; take the one
+        # maximising the condition
+        X, best = plan.run(np.column_stack([b_cond, b_succ, b_cond]))
+        N, D = float(X[i0, 1]), float(X[i0, 2])
+    v = min(max(N / D, 0.0), 1.0)
+    return (v, v, v, "exact", "conditional (fractional, acyclic)", it, best, N, D)
+
+
+def _restart(prod, env, i0, psi_true):
+    from ..models.model import Dtmc, Mdp
+    from .reach import until_probabilities
+
+    G = prod.graph
+    nl = prod.n_live
+    P = G.transitions.tocsr(copy=True)
+    rest = nl + RESTART
+    P.indices = np.where(P.indices == rest, i0, P.indices)
+    P = sp.csr_matrix((P.data, P.indices, P.indptr), shape=P.shape)
+    P.sum_duplicates()
+    M = Mdp(P, group_starts=G.group_starts, initial_states=[i0])
+    succ = np.zeros(G.n_states, bool)
+    succ[nl + SUCC] = True
+    r = until_probabilities(M, np.ones(G.n_states, bool), succ, opt="max", env=env,
+                            scheduler=True)
+    ch = r.scheduler.choices
+    # the scheduler's own numbers on the (restart-free) product
+    rows = G.group_starts[:-1] + ch
+    D_ = Dtmc(G.transitions[rows], initial_states=[i0])
+    # (a stay inside an end component where the condition holds counts for the condition)
+    n_ = until_probabilities(D_, np.ones(G.n_states, bool), succ, env=env).values[i0]
+    d_ = until_probabilities(D_, np.ones(G.n_states, bool), psi_true, env=env).values[i0]
+    return (float(r.values[i0]), float(r.lower[i0]), float(r.upper[i0]), r.accuracy,
+            f"conditional (restart, {r.method})", r.iterations, ch[:nl], float(n_),
+            float(d_))
+
+
+def product_scheduler(model, prod, choice, mode_name) -> MemoryScheduler:
+    """The memory scheduler of a product-local ``choice`` (live product states), with the
+    induced chain on the reachable memory states.  Decided runs continue in mode
+    ``decided`` with each state's first choice."""
+    n = model.n_states
+    gs = model.group_starts
+    P = model.transitions
+    nl = prod.n_live
+    if nl:
+        mch = prod.model_choices(choice, model)
+        rows = gs[prod.state] + mch
+        c_live, qs_live = prod.decode(prod.mode)
+        ind, dat, own = graph.gather_rows(P, rows)
+        code = prod.step(c_live[own], [q[own] for q in qs_live], ind)
+        nxt = prod.ids(code, ind)
+        col = np.where(nxt < nl, nxt, nl + ind)          # sinks: the decided copy of the state
+        src = own
+    else:
+        mch = np.zeros(0, np.int64)
+        col = src = dat = np.zeros(0, np.int64)
+    first = P[gs[:-1]]
+    fc = first.tocoo()
+    rr = np.concatenate([src, nl + fc.row])
+    cc = np.concatenate([col, nl + fc.col])
+    vv = np.concatenate([np.asarray(dat, float), fc.data])
+    N = nl + n
+    C = sp.csr_matrix((vv, (rr, cc)), shape=(N, N))
+    C.sum_duplicates()
+    start = prod.init if prod.init < nl else nl + int(model.initial_states[0])
+    order = breadth_first_order(C, start, directed=True, return_predecessors=False)
+    keep = np.sort(order)
+    new = np.full(N, -1, np.int64)
+    new[keep] = np.arange(keep.size)
+    chain = C[keep][:, keep]
+    state = np.concatenate([prod.state, np.arange(n)])[keep]
+    names = [mode_name(int(c)) for c in prod.mode[keep[keep < nl]]]
+    modes = tuple(dict.fromkeys(names)) + ("decided",)
+    mode = np.concatenate([np.array([modes.index(x) for x in names], np.int64),
+                           np.full(int((keep >= nl).sum()), len(modes) - 1, np.int64)])
+    choices = np.concatenate([mch, np.zeros(n, np.int64)])[keep]
+    return MemoryScheduler(modes, state, mode, choices, chain, np.array([new[start]]))
