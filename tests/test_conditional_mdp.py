@@ -395,3 +395,36 @@ def test_dtmc_f_given_f_is_unchanged():
     assert mcadas.check(m, 'P=? [F "b" || F "a"]').value == pytest.approx(0.5)
     # the same through the product route (until form), at the initial state
     assert mcadas.check(m, 'P=? [true U "a" || F "b"]').value == pytest.approx(0.6)
+
+
+# ----------------------------------------------------------------------------- Storm
+@pytest.mark.parametrize("seed", range(30))
+def test_random_mdps_against_storm_exact(seed, tmp_path):
+    """Storm's conditional MDP queries in exact (rational) mode, at the initial state
+    (Storm answers them there only)."""
+    stormpy = pytest.importorskip("stormpy")
+    from storm_util import _to_float, storm_build_drn, storm_environment
+
+    rm = random_model(seed, "mdp", n_range=(3, 12), max_choices=3, max_succ=3)
+    m = rm.model
+    path = tmp_path / "m.drn"
+    path.write_text(rm.drn)
+    sm = storm_build_drn(path, exact=True)
+    T = np.ones(m.n_states, bool)
+    g, c = PathObjective(T, m.labels["goal"]), PathObjective(T, m.labels["b"])
+    s0 = int(m.initial_states[0])
+    for opt in ("max", "min"):
+        prop = stormpy.parse_properties(f'P{opt}=? [F "goal" || F "b"]')[0]
+        try:
+            res = stormpy.model_checking(sm, prop, environment=storm_environment(True),
+                                         only_initial_states=True)
+        except RuntimeError as e:
+            assert "undefined" in str(e)
+            with pytest.raises(UndefinedError):
+                conditional_probabilities(m, g, c, opt=opt)
+            continue
+        v = list(res.get_value_vector())
+        theirs = _to_float(v[s0] if len(v) > s0 else v[0])
+        ours = conditional_probabilities(m, g, c, opt=opt).result
+        assert ours.values[s0] == pytest.approx(theirs, abs=1e-9)
+        assert ours.lower[s0] <= theirs + 1e-9 and ours.upper[s0] >= theirs - 1e-9

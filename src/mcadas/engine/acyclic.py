@@ -70,7 +70,7 @@ def layer_plan(system: System, layers: np.ndarray) -> LayerPlan:
 
 def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
                  use_b: bool = True, targets: np.ndarray | None = None,
-                 dead_rows: str = "exclude", choices: bool = False):
+                 dead_rows: str = "exclude", choices: bool = False, lead: bool = False):
     """One backward sweep over the layers of ``plan``.
 
     Solves ``x = opt(A x + b)`` (``k=None``: one vector) or, with ``k`` columns, the same
@@ -79,6 +79,10 @@ def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
     state (``den = 0``) are excluded from min/max (``dead_rows="exclude"``; a state with
     only such rows gets 0) or count as 0 (``"zero"``: staying forever never reaches a
     target).  With ``choices`` also returns the local first optimal row per state.
+
+    ``lead`` (with ``k`` columns and ``opt``): only column 0 is optimised; the other columns
+    take the values of the row chosen for column 0, i.e. they evaluate other right-hand
+    sides under the optimal choices, in the same sweep (``plan.b`` may then be ``R x k``).
     """
     m = plan.m
     x = np.zeros(m) if k is None else np.zeros((m, k))
@@ -88,7 +92,9 @@ def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
     dead_all = plan.den <= 0
     for a, b in plan.bounds:
         with np.errstate(divide="ignore", invalid="ignore"):
-            if k is None:
+            if plan.b.ndim == 2:
+                val = (plan.A[a:b] @ x + plan.b[a:b]) / plan.den[a:b, None]
+            elif k is None:
                 val = (plan.A[a:b] @ x + plan.b[a:b]) / plan.den[a:b] if use_b else \
                     (plan.A[a:b] @ x) / plan.den[a:b]
             else:
@@ -98,6 +104,18 @@ def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
         owners = plan.owner[a:b]
         starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
         states = owners[starts]
+        if lead and reduce is not None:
+            score = np.where(dead, bad, val[:, 0])
+            red0 = reduce.reduceat(score, starts)
+            hit = score == np.repeat(red0, np.diff(np.append(starts, b - a)))
+            idx = np.where(hit, np.arange(b - a), b - a)
+            first = np.minimum(np.minimum.reduceat(idx, starts), b - a - 1)
+            red = val[first]
+            red[np.isinf(red0)] = 0.0
+            x[states] = red
+            if choices:
+                choice[states] = plan.order[a + first] - plan.gs[states]
+            continue
         if reduce is None:
             if dead.any():
                 val = np.where(dead if k is None else dead[:, None], 0.0, val)

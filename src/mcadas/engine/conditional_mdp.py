@@ -42,9 +42,10 @@ from scipy.sparse.csgraph import breadth_first_order
 from ..errors import ModelError, UndefinedError, UnsupportedError
 from ..models.scheduler import MemoryScheduler
 from . import graph
-from .env import NumericResult, SolverEnv, resolve_env
+from .env import SolverEnv, resolve_env
+from .result import NumericResult, weakest
 from .product import FAILED, HOLDS, OPEN, PathObjective, build_product
-from .solvers import acyclic_layers
+from .acyclic import acyclic_layers, layer_plan, layered_pass
 from .system import make_system
 
 __all__ = ["PathObjective", "ConditionalResult", "conditional_probabilities",
@@ -136,7 +137,6 @@ def conditional_probabilities(model, goal: PathObjective, condition: PathObjecti
         iters += it
         if scheduler and init.size == 1:
             sched = product_scheduler(model, prod, choice, _mode_names(prod))
-    from .env import weakest
     acc = weakest(*accs)
     meth = "+".join(dict.fromkeys(meths))
     notes.append("P(condition) under the optimal scheduler: " +
@@ -178,68 +178,21 @@ def _solve_at(prod, env, method, model):
     return _restart(prod, env, i0, psi_true)
 
 
-class _AcyclicPlan:
-    """The exact backward pass of :func:`~mcadas.engine.solvers.acyclic_solve`, prepared once
-    for a system and reused with different right-hand sides: column 0 of ``b`` is optimised
-    (max), the other columns are evaluated under the chosen rows in the same pass."""
-
-    def __init__(self, system, layers):
-        A = system.A
-        rs = system.row_state
-        nr = graph.nnz_rows(A)
-        off = A.indices != rs[nr]
-        Aoff = sp.csr_matrix((A.data[off], A.indices[off], np.concatenate(
-            [[0], np.cumsum(np.bincount(nr[off], minlength=A.shape[0]))])), shape=A.shape)
-        row_layer = layers[rs]
-        self.order = order = np.argsort(row_layer, kind="stable")
-        Ap = Aoff[order]
-        den = system.offdiag[order]
-        rsp = rs[order]
-        local = order - system.gs[rsp]
-        edges = np.searchsorted(row_layer[order], np.arange(int(layers.max(initial=-1)) + 2))
-        self.blocks = []
-        for a, b in zip(edges[:-1], edges[1:]):
-            a, b = int(a), int(b)
-            if a == b:
-                continue
-            owners = rsp[a:b]
-            starts = np.flatnonzero(np.concatenate([[True], owners[1:] != owners[:-1]]))
-            d = den[a:b]
-            dead = d <= 0
-            self.blocks.append((a, b, Ap[a:b], np.where(dead, 1.0, d)[:, None], dead,
-                                starts, owners[starts], local[a:b], np.diff(np.append(
-                                    starts, b - a))))
-        self.m = system.m
-
-    def run(self, bcols):
-        """``bcols``: rows x k right-hand sides.  Returns (values m x k, choice)."""
-        Bp = bcols[self.order]
-        X = np.zeros((self.m, Bp.shape[1]))
-        choice = np.zeros(self.m, np.int64)
-        for a, b, Ab, den, dead, starts, states, local, counts in self.blocks:
-            V = (Ab @ X + Bp[a:b]) / den
-            score = np.where(dead, -np.inf, V[:, 0])
-            red = np.maximum.reduceat(score, starts)
-            hit = score == np.repeat(red, counts)
-            idx = np.where(hit, np.arange(b - a), b - a)
-            first = np.minimum(np.minimum.reduceat(idx, starts), b - a - 1)
-            val = V[first]
-            val[np.isinf(red)] = 0.0
-            X[states] = val
-            choice[states] = local[first]
-        return X, choice
-
-
 def _dinkelbach(system, Bs, layers, i0):
     b_succ, b_fail, b_rest = Bs
     b_cond = b_succ + b_fail
-    plan = _AcyclicPlan(system, layers)
+    plan = layer_plan(system, layers)
+
+    def run(bcols):
+        return layered_pass(replace(plan, b=bcols[plan.order]), "max", k=bcols.shape[1],
+                            choices=True, lead=True)
+
     lam = 0.0
     best = None
     N = D = 0.0
     it = 0
     for it in range(1, 200):
-        X, ch = plan.run(np.column_stack([b_succ + lam * b_rest, b_succ, b_cond]))
+        X, ch = run(np.column_stack([b_succ + lam * b_rest, b_succ, b_cond]))
         n_, d_ = float(X[i0, 1]), float(X[i0, 2])
         if d_ <= 0:
             break   # a scheduler without the condition is optimal: nobody beats lam
@@ -253,7 +206,7 @@ def _dinkelbach(system, Bs, layers, i0):
     if best is None or N == 0.0:
         # the optimum is 0: any scheduler with P(condition) > 0 attains it; take the one
         # maximising the condition
-        X, best = plan.run(np.column_stack([b_cond, b_succ, b_cond]))
+        X, best = run(np.column_stack([b_cond, b_succ, b_cond]))
         N, D = float(X[i0, 1]), float(X[i0, 2])
     v = min(max(N / D, 0.0), 1.0)
     return (v, v, v, "exact", "conditional (fractional, acyclic)", it, best, N, D)
@@ -261,7 +214,7 @@ def _dinkelbach(system, Bs, layers, i0):
 
 def _restart(prod, env, i0, psi_true):
     from ..models.model import Dtmc, Mdp
-    from .reach import until_probabilities
+    from .probabilities import until_probabilities
 
     G = prod.graph
     nl = prod.n_live
