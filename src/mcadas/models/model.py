@@ -533,8 +533,19 @@ class Mdp(Model):
         return cls(P, group_starts=gs, **kw)
 
     def induced_dtmc(self, scheduler) -> Dtmc:
-        """The DTMC obtained by playing a memoryless deterministic scheduler."""
-        from .scheduler import Scheduler
+        """The DTMC obtained by playing a memoryless deterministic scheduler, or, for a
+        :class:`~mcadas.models.scheduler.MemoryScheduler`, the chain on its memory states
+        (labels, state rewards and valuations follow each memory state's model state)."""
+        from .scheduler import MemoryScheduler, Scheduler
+
+        if isinstance(scheduler, MemoryScheduler):
+            st = scheduler.state
+            labels = {k: np.asarray(v)[st] for k, v in self.labels.items()}
+            rewards = {k: RewardModel(np.asarray(r.state)[st], None)
+                       for k, r in self.rewards.items() if r.state is not None}
+            val = self.valuations.subset(st) if self.valuations is not None else None
+            return Dtmc(scheduler.chain, initial_states=scheduler.initial, labels=labels,
+                        rewards=rewards, valuations=val, row_tolerance=self.row_tolerance)
 
         choice = scheduler.choices if isinstance(scheduler, Scheduler) else np.asarray(scheduler)
         choice = np.asarray(choice, np.int64)

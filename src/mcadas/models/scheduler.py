@@ -169,16 +169,9 @@ class MemoryScheduler:
 
     def induced_dtmc(self, model):
         """The DTMC on the memory states, with the model's labels, state rewards and
-        valuations carried over (re-check properties on it)."""
-        from .model import Dtmc, RewardModel
-
-        st = self.state
-        labels = {k: np.asarray(v)[st] for k, v in model.labels.items()}
-        rewards = {k: RewardModel(np.asarray(r.state)[st], None)
-                   for k, r in model.rewards.items() if r.state is not None}
-        val = model.valuations.subset(st) if model.valuations is not None else None
-        return Dtmc(self.chain, initial_states=self.initial, labels=labels, rewards=rewards,
-                    valuations=val)
+        valuations carried over (re-check properties on it); the same as
+        ``model.induced_dtmc(self)``."""
+        return model.induced_dtmc(self)
 
     def to_json(self) -> dict:
         return {"kind": "memory", "modes": list(self.modes),
