@@ -101,7 +101,8 @@ def _env(env, method, precision, relative):
 
 def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv | None = None,
           method: str | None = None, precision: float | None = None,
-          relative: bool | None = None, scheduler: bool = False) -> CheckResult:
+          relative: bool | None = None, scheduler: bool = False,
+          lex_tolerance: float = 0.0) -> CheckResult:
     """Check one property on a model (or a model file).
 
     Parameters
@@ -116,6 +117,9 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
     scheduler : bool
         Also return an optimal scheduler (MDPs) in ``result.scheduler``.  A DTMC has no
         choices to make: its result keeps ``scheduler=None`` and says so in ``result.notes``.
+    lex_tolerance : float
+        ``multilex(...)``: accept schedulers within this of the first objective's optimum
+        ("within epsilon of the safest"); 0 means exactly optimal.
 
     Returns
     -------
@@ -128,7 +132,7 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
     if constants:
         node = A.substitute(node, constants)
     r = Checker(model, constants=constants, env=_env(env, method, precision, relative),
-                scheduler=scheduler).check(node, text)
+                scheduler=scheduler, lex_tolerance=lex_tolerance).check(node, text)
     return _dtmc_scheduler_note(model, r) if scheduler else r
 
 

@@ -43,6 +43,9 @@ def register(sub) -> None:
                    help="write the optimal scheduler(s) of MDP properties to a JSON file")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object per property on its own line")
+    p.add_argument("--lex-tolerance", type=float, default=0.0, metavar="EPS",
+                   help="multilex(...): accept schedulers within EPS of the first "
+                        "objective's optimum (default 0: exactly optimal)")
     _add_overrides(p)
     p.set_defaults(func=cmd_check)
 
@@ -94,7 +97,8 @@ def cmd_check(args) -> int:
             node = parse_property(prop, source=f"property {label!r}") if isinstance(prop, str) \
                 else prop
             r = api.check(model, node, constants=values if values is not None else consts,
-                          env=env, scheduler=bool(args.scheduler) and model.is_mdp)
+                          env=env, scheduler=bool(args.scheduler) and model.is_mdp,
+                          lex_tolerance=args.lex_tolerance)
             if isinstance(prop, str):  # report the property as the user wrote it
                 r = dataclasses.replace(r, property=label)
         except (UserError, NumericalError) as e:

@@ -275,9 +275,9 @@ def product_scheduler(model, prod, choice, mode_name) -> MemoryScheduler:
     new[keep] = np.arange(keep.size)
     chain = C[keep][:, keep]
     state = np.concatenate([prod.state, np.arange(n)])[keep]
-    names = [mode_name(int(c)) for c in prod.mode[keep[keep < nl]]]
-    modes = tuple(dict.fromkeys(names)) + ("decided",)
-    mode = np.concatenate([np.array([modes.index(x) for x in names], np.int64),
+    codes, inv = np.unique(prod.mode[keep[keep < nl]], return_inverse=True)
+    modes = tuple(mode_name(int(c)) for c in codes) + ("decided",)
+    mode = np.concatenate([inv.astype(np.int64).ravel(),
                            np.full(int((keep >= nl).sum()), len(modes) - 1, np.int64)])
     choices = np.concatenate([mch, np.zeros(n, np.int64)])[keep]
     return MemoryScheduler(modes, state, mode, choices, chain, np.array([new[start]]))

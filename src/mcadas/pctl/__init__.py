@@ -25,6 +25,7 @@ from .ast import (
                   Label,
                   LongRun,
                   Multi,
+                  MultiLex,
                   NamedProperty,
                   Neg,
                   Next,
@@ -52,7 +53,7 @@ __all__ = [
     "evaluate", "evaluate_constant", "substitute", "children", "iter_nodes", "ast",
     "Node", "Expr", "PathFormula", "BoolLiteral", "IntLiteral", "RealLiteral", "Ident", "Label",
     "Not", "Neg", "BinOp", "Ite", "Func", "Bound", "StepBound", "ProbOp", "RewardOp", "SteadyOp",
-    "Filter", "Multi", "Next", "Eventually", "Globally", "Until", "WeakUntil", "Release",
+    "Filter", "Multi", "MultiLex", "Next", "Eventually", "Globally", "Until", "WeakUntil", "Release",
     "Conditional", "Cumulative", "Instantaneous", "LongRun", "NamedProperty", "ConstDecl",
     "PropertyFile",
 ]

@@ -34,7 +34,7 @@ __all__ = [
     "Node", "Expr", "PathFormula",
     "BoolLiteral", "IntLiteral", "RealLiteral", "Ident", "Label", "Not", "Neg", "BinOp", "Ite",
     "Func", "Bound", "StepBound",
-    "ProbOp", "RewardOp", "SteadyOp", "Filter", "Multi",
+    "ProbOp", "RewardOp", "SteadyOp", "Filter", "Multi", "MultiLex",
     "Next", "Eventually", "Globally", "Until", "WeakUntil", "Release", "Conditional",
     "Cumulative", "Instantaneous", "LongRun",
     "NamedProperty", "ConstDecl",
@@ -370,6 +370,15 @@ class Multi(Expr):
         return f"multi({', '.join(_wrap(o, _P_ITE) for o in self.objectives)})"
 
 
+@dataclass(frozen=True, repr=False)
+class MultiLex(Multi):
+    """A lexicographic query ``multilex(obj1, obj2, ...)`` (Storm's syntax): the best obj2
+    among the schedulers optimal for obj1, and so on."""
+
+    def __str__(self) -> str:
+        return f"multilex({', '.join(_wrap(o, _P_ITE) for o in self.objectives)})"
+
+
 # ----------------------------------------------------------------------------- path formulas
 def _temporal_unary(sym: str, operand: Node, bound: StepBound | None) -> str:
     b = "" if bound is None else str(bound)
@@ -616,7 +625,8 @@ def is_path_formula(node: Node) -> bool:
 
 #: every concrete node class the parser can produce (for "every node has a handler" tests)
 NODE_TYPES = (BoolLiteral, IntLiteral, RealLiteral, Ident, Label, Not, Neg, BinOp, Ite, Func,
-              Bound, StepBound, ProbOp, RewardOp, SteadyOp, Filter, Multi, Next, Eventually,
+              Bound, StepBound, ProbOp, RewardOp, SteadyOp, Filter, Multi, MultiLex, Next,
+              Eventually,
               Globally, Until, WeakUntil, Release, Conditional, Cumulative, Instantaneous,
               LongRun)
 

@@ -49,8 +49,10 @@ class Checker:
     variables nor labels; ``env`` holds solver settings."""
 
     def __init__(self, model, *, constants=None, env: SolverEnv | None = None,
-                 scheduler: bool = False):
+                 scheduler: bool = False, lex_tolerance: float = 0.0):
         self.model = model
+        #: ``multilex(...)``: how far the first objective may be from its optimum
+        self.lex_tolerance = float(lex_tolerance)
         self.constants = dict(constants or {})
         self.env = resolve_env(env)
         self.want_scheduler = scheduler
@@ -62,6 +64,9 @@ class Checker:
         self._provenance = []
         model = self.model
         init = model.initial_states
+        if isinstance(node, A.MultiLex):
+            from .lexicographic import check_multilex
+            return check_multilex(self, node, text)
         if isinstance(node, A.Multi):
             from .multi import check_multi
             return check_multi(self, node, text)

@@ -302,6 +302,13 @@ class _Build(Transformer):
                 raise _Invalid(f"multi(...) objectives must be P or R operators, got '{o}'")
         return A.Multi(tuple(objs))
 
+    def multilex(self, *objs):
+        for o in objs:
+            if not (isinstance(o, A.ProbOp) and o.opt is not None and o.bound is None):
+                raise _Invalid(f"multilex(...) objectives must be Pmin=? or Pmax=? queries, "
+                               f"got '{o}'")
+        return A.MultiLex(tuple(objs))
+
     def ctl(self, tok, path):
         raise _Invalid(f"the CTL path quantifier {tok} [...] is not supported; use "
                        f"P>=1 [...] or P>0 [...] instead", tok, unsupported=True)

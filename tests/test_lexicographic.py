@@ -1,0 +1,181 @@
+"""Lexicographic objectives (`multilex(...)`, engine.lexicographic).
+
+Oracles: a hand-solved end-component trap (restricting to the first objective's optimal rows
+is not enough), exhaustive enumeration of every deterministic scheduler with the objectives'
+automata as memory (built here independently), and re-checking the returned scheduler on its
+induced chain.
+"""
+
+import itertools
+
+import numpy as np
+import pytest
+
+import mcadas
+from mcadas import ModelBuilder
+from mcadas.engine.lexicographic import lexicographic_probabilities
+from mcadas.engine.product import PathObjective
+from mcadas.errors import PropertySyntaxError
+
+from storm_util import random_model
+from test_conditional_mdp import HOLDS, OPEN, _reach, _read
+
+
+def ec_trap():
+    """s0: a:{s1:1}, b:{g1:1/2, y:1/2}; s1: c:{s0:1}, d:{g1:1/2, z:1/2}.
+
+    Pmax(F g1) = 1/2 everywhere and every row is optimal (a and c stay in the end component
+    {s0, s1} with value 1/2).  Minimising F (y|z) over the optimal rows alone would circle in
+    {s0, s1} forever (value 0) and lose the first objective; the lexicographic optimum must
+    leave: Pmin(F (y|z)) = 1/2."""
+    b = ModelBuilder("mdp")
+    b.add_choice("s0", {"s1": 1.0}, action="a")
+    b.add_choice("s0", {"g1": 0.5, "y": 0.5}, action="b")
+    b.add_choice("s1", {"s0": 1.0}, action="c")
+    b.add_choice("s1", {"g1": 0.5, "z": 0.5}, action="d")
+    for s in ("g1", "y", "z"):
+        b.add_choice(s, {s: 1.0})
+    b.add_label("g1", ["g1"])
+    b.add_label("bad", ["y", "z"])
+    return b.build()
+
+
+def test_end_component_trap():
+    m = ec_trap()
+    r = mcadas.check(m, 'multilex(Pmax=? [F "g1"], Pmin=? [F "bad"])', scheduler=True)
+    assert r.value == pytest.approx(0.5)
+    d = r.scheduler.induced_dtmc(m)
+    assert mcadas.check(d, 'P=? [F "g1"]').value == pytest.approx(0.5)
+    assert mcadas.check(d, 'P=? [F "bad"]').value == pytest.approx(0.5)
+    # the naive restriction would give 0 for the second objective
+    assert mcadas.check(m, 'Pmin=? [F "bad"]').value == 0.0
+
+
+def test_order_matters_and_tolerance():
+    """s0: a:{g1:0.9, x:0.1}, b:{g1:0.85, g2:0.15}: Pmax g1 first gives (0.9, 0); Pmax g2
+    first gives (0.15, then g1 0.85); with tolerance 0.05 on g1, b is allowed: (0.85, 0.15)."""
+    b = ModelBuilder("mdp")
+    b.add_choice("s0", {"g1": 0.9, "x": 0.1})
+    b.add_choice("s0", {"g1": 0.85, "g2": 0.15})
+    for s in ("g1", "g2", "x"):
+        b.add_choice(s, {s: 1.0})
+    b.add_label("g1", ["g1"])
+    b.add_label("g2", ["g2"])
+    m = b.build()
+    q = 'multilex(Pmax=? [F "g1"], Pmax=? [F "g2"])'
+    assert mcadas.check(m, q).value == 0.0
+    assert mcadas.check(m, 'multilex(Pmax=? [F "g2"], Pmax=? [F "g1"])').value == \
+        pytest.approx(0.85)
+    r = mcadas.check(m, q, lex_tolerance=0.05)
+    assert r.value == pytest.approx(0.15)
+    assert "achieved 0.85" in " ".join(r.notes)
+    # a tolerance smaller than the gap keeps the strict answer
+    assert mcadas.check(m, q, lex_tolerance=0.04).value == 0.0
+
+
+def test_syntax():
+    node = mcadas.pctl.parse_property('multilex(Pmin=? [F "a"], Pmax=? [F "b"])')
+    assert str(node) == 'multilex(Pmin=? [F "a"], Pmax=? [F "b"])'
+    with pytest.raises(PropertySyntaxError, match="Pmin=\\? or Pmax=\\?"):
+        mcadas.pctl.parse_property('multilex(P>=0.5 [F "a"], Pmax=? [F "b"])')
+
+
+def enumerate_lex(model, objs, opts, limit=256):
+    """Lexicographic optimum over every deterministic scheduler on (state, automata states,
+    step) memory; None if there are too many."""
+    P = model.transitions.toarray()
+    gs = model.group_starts
+    s0 = int(model.initial_states[0])
+    K = max([o[2] for o in objs if o[2] is not None], default=None)
+
+    def read_all(qs, pos, s):
+        return tuple(_read(q, pos, s, o) for q, o in zip(qs, objs))
+
+    start = (s0, read_all((OPEN,) * len(objs), 0, s0), 0)
+
+    def done(m):
+        return all(q != OPEN for q in m[1])
+
+    def succ(m, row):
+        s, qs, pos = m
+        out = []
+        for t in np.flatnonzero(P[row]):
+            p2 = min(pos + 1, K + 1) if K is not None else 0
+            out.append(((t, read_all(qs, pos + 1, t), p2), P[row, t]))
+        return out
+
+    seen, stack = {start}, [start]
+    while stack:
+        m = stack.pop()
+        if done(m):
+            continue
+        for row in range(gs[m[0]], gs[m[0] + 1]):
+            for m2, _ in succ(m, row):
+                if m2 not in seen:
+                    seen.add(m2)
+                    stack.append(m2)
+    mems = sorted(seen)
+    idx = {m: i for i, m in enumerate(mems)}
+    dec = [m for m in mems if not done(m) and gs[m[0] + 1] - gs[m[0]] > 1]
+    counts = [int(gs[m[0] + 1] - gs[m[0]]) for m in dec]
+    if int(np.prod(counts)) > limit:
+        return None
+    targets = [np.array([m[1][i] == HOLDS for m in mems]) for i in range(len(objs))]
+    vectors = []
+    for combo in itertools.product(*[range(c) for c in counts]):
+        ch = dict(zip(dec, combo))
+        C = np.zeros((len(mems), len(mems)))
+        for m in mems:
+            i = idx[m]
+            if done(m):
+                C[i, i] = 1.0
+                continue
+            for m2, p in succ(m, gs[m[0]] + ch.get(m, 0)):
+                C[i, idx[m2]] += p
+        vectors.append([_reach(C, t)[idx[start]] for t in targets])
+    V = np.array(vectors)
+    keep = np.ones(len(V), bool)
+    best = []
+    for i, opt in enumerate(opts):
+        col = np.where(keep, V[:, i], np.nan)
+        b = np.nanmax(col) if opt == "max" else np.nanmin(col)
+        best.append(b)
+        keep &= np.abs(V[:, i] - b) <= 1e-9
+    return best
+
+
+def test_random_mdps_against_enumeration():
+    """40 random MDPs (cycles, self-loops, end components); at least 30 of them small enough
+    to enumerate every scheduler."""
+    from mcadas.engine import bounded_until_probabilities, until_probabilities
+
+    compared = 0
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        rm = random_model(200 + seed, "mdp", n_range=(3, 7), max_choices=2, max_succ=3)
+        m = rm.model
+        T = np.ones(m.n_states, bool)
+        lab = m.labels
+        objs = [PathObjective(T, lab["goal"]), PathObjective(lab["a"], lab["b"])]
+        if seed % 3 == 2:
+            objs[1] = PathObjective(T, lab["b"], int(rng.integers(1, 4)))
+        opts = [("max", "min"), ("min", "max"), ("max", "max"), ("min", "min")][seed % 4]
+        ref = enumerate_lex(m, [(o.left, o.right, o.bound) for o in objs], opts)
+        if ref is None:
+            continue
+        compared += 1
+        r = lexicographic_probabilities(m, list(zip(objs, opts)))
+        assert r.optimum == pytest.approx(ref, abs=1e-7), seed
+        assert r.achieved == pytest.approx(ref, abs=1e-7), seed
+        assert (r.lower <= np.array(ref) + 1e-9).all()
+        assert (r.upper >= np.array(ref) - 1e-9).all()
+        # the memory scheduler's induced chain gives the same numbers
+        d = r.scheduler.induced_dtmc(m)
+        st = r.scheduler.state
+        for o, v in zip(objs, ref):
+            if o.bound is None:
+                got = until_probabilities(d, o.left[st], o.right[st]).values
+            else:
+                got = bounded_until_probabilities(d, o.left[st], o.right[st], o.bound).values
+            assert got[d.initial_states[0]] == pytest.approx(v, abs=1e-7), seed
+    assert compared >= 30
