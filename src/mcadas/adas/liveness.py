@@ -1,0 +1,226 @@
+"""Case Study 2: what should the ADAS optimise for liveness?
+
+Four notions of "arriving in time" (deadline ``T`` s, road length ``L``), for one scenario:
+
+``human conditional``
+    The human chain's ``P=? [F (x=L & t<T) || F x=L]``: on time, given arrival.
+``zeta``
+    What the original code reported for the ADAS (SPEC.md 7.1):
+    ``zeta(T) = Pmax[F (x=L & t<T)] / (1 - Pmin[F crash])``, capped at 1.  The two numbers come
+    from two different policies, so zeta is only a lower bound on the best conditional value.
+``conditional optimum``
+    ``Pmax=? [F (x=L & t<T) || F x=L]`` on the ADAS MDP: the best conditional value over all
+    policies (mcadas's conditional MDP engine), with the arrival and crash probabilities of
+    the policy that attains it.  It may buy a high ratio by arriving *less often*.
+``safest-then-fastest``
+    ``multilex(Pmin=? [F crash], Pmax=? [F x=L & t<T])``: among the safest policies, the one
+    arriving in time most often; reported as its own conditional value (on time given
+    arrival, re-checked on its induced chain) next to its unconditional liveness.
+
+Also the paper's formula ``Pmax=? [!crash U (x=L & t<=T)]`` and the crash probability of its
+policy.  :func:`liveness_row` computes one scenario, :func:`study` many (the 48 box-plot
+scenarios of the paper by default), :func:`summary_lines` the findings and
+:func:`plot_liveness_boxes` the box plot per ``T``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from importlib import resources
+
+import numpy as np
+
+from ..errors import UndefinedError
+from .assist import build_adas_mdp
+from .driver import build_human_dtmc
+from .scenario import Scenario
+
+__all__ = ["KINDS", "box_plot_scenarios", "liveness_row", "study", "summary_lines",
+           "plot_liveness_boxes", "FIELDS"]
+
+#: the four boxes of the Case Study 2 plot (key in a row, label)
+KINDS = (("human_conditional", "human, conditional"),
+         ("zeta", "ADAS, zeta(T) (original code)"),
+         ("conditional_optimum", "ADAS, true conditional optimum"),
+         ("safest_conditional", "ADAS, safest-then-fastest (conditional)"))
+
+#: the columns of a row
+FIELDS = ("driver", "v0", "v1", "x1", "T", "human_conditional", "pmin_crash",
+          "pmax_liveness", "zeta", "conditional_optimum", "conditional_arrival",
+          "conditional_crash", "safest_liveness", "safest_crash", "safest_arrival",
+          "safest_conditional", "paper_liveness", "paper_crash", "seconds")
+
+
+def _api():
+    from .. import api
+
+    return api
+
+
+def box_plot_scenarios(drivers=(1, 2, 3)) -> list[Scenario]:
+    """The paper's 48 box-plot scenarios (SPEC.md 7.4) for each driver type."""
+    text = resources.files("mcadas").joinpath("data/box_plot_scenarios.csv").read_text()
+    rows = list(csv.DictReader(text.splitlines()))
+    return [Scenario(d, int(r["v0"]), int(r["v1"]), int(r["x1"])) for d in drivers
+            for r in rows]
+
+
+def _value(api, model, prop, **kw):
+    try:
+        return api.check(model, prop, **kw)
+    except UndefinedError:
+        return None
+
+
+def _policy_numbers(api, model, result, L, T):
+    """(crash, arrival, on time given arrival) under the result's scheduler."""
+    d = model.induced_dtmc(result.scheduler)
+    crash = float(api.check(d, "P=? [F crash]").value)
+    arrival = float(api.check(d, f"P=? [F x={L}]").value)
+    cond = api.check(d, f"P=? [F (x={L} & t<{T}) || F x={L}]").value if arrival > 0 \
+        else math.nan
+    return crash, arrival, float(cond)
+
+
+def liveness_row(scenario: Scenario, tables, T: int, *, human_tables=None, model=None,
+                 human_model=None, env=None) -> dict:
+    """The four liveness notions (and the paper's formula) for one scenario and deadline."""
+    api = _api()
+    t0 = time.perf_counter()
+    L = scenario.length
+    if model is None:
+        model = build_adas_mdp(scenario, tables)
+    if human_model is None:
+        human_model = build_human_dtmc(scenario, human_tables if human_tables is not None
+                                       else tables)
+    h = _value(api, human_model, f"P=? [F (x={L} & t<{T}) || F x={L}]", env=env)
+    hv = math.nan if h is None or math.isnan(float(h.value)) else float(h.value)
+    pmin = float(api.check(model, "Pmin=? [F crash]", env=env).value)
+    pmax = float(api.check(model, f"Pmax=? [F x={L} & t<{T}]", env=env).value)
+    zeta = min(pmax / (1 - pmin), 1.0) if pmin < 1 else math.nan
+    c = _value(api, model, f"Pmax=? [F (x={L} & t<{T}) || F x={L}]", env=env, scheduler=True)
+    if c is None:
+        cv = ca = cc = math.nan
+    else:
+        cv = float(c.value)
+        cc, ca, _ = _policy_numbers(api, model, c, L, T)
+    lx = api.check(model, f"multilex(Pmin=? [F crash], Pmax=? [F x={L} & t<{T}])", env=env,
+                   scheduler=True)
+    sc, sa, scond = _policy_numbers(api, model, lx, L, T)
+    p = api.check(model, f"Pmax=? [!crash U (x={L} & t<={T})]", env=env, scheduler=True)
+    pc, _, _ = _policy_numbers(api, model, p, L, T)
+    return {"driver": scenario.driver, "v0": scenario.v0, "v1": scenario.v1,
+            "x1": scenario.x1, "T": T, "human_conditional": hv, "pmin_crash": pmin,
+            "pmax_liveness": pmax, "zeta": zeta, "conditional_optimum": cv,
+            "conditional_arrival": ca, "conditional_crash": cc,
+            "safest_liveness": float(lx.value), "safest_crash": sc, "safest_arrival": sa,
+            "safest_conditional": scond, "paper_liveness": float(p.value), "paper_crash": pc,
+            "seconds": time.perf_counter() - t0}
+
+
+def study(scenarios, tables, Ts=(21,), *, human_tables=None, env=None, progress=None):
+    """:func:`liveness_row` for every scenario and deadline (each model built once)."""
+    from ..progress import Progress
+
+    scenarios = list(scenarios)
+    rows = []
+    with Progress(len(scenarios), "case study 2", enabled=progress) as bar:
+        for sc in scenarios:
+            model = build_adas_mdp(sc, tables)
+            hm = build_human_dtmc(sc, human_tables if human_tables is not None else tables)
+            for T in Ts:
+                rows.append(liveness_row(sc, tables, T, model=model, human_model=hm,
+                                         env=env))
+            bar.update(1)
+    return rows
+
+
+def _finite(rows, key):
+    return np.array([r[key] for r in rows if not math.isnan(r[key])], float)
+
+
+def summary_lines(rows, T: int) -> list[str]:
+    """Markdown lines: how far zeta(T) is from the true conditional optimum, and the extra
+    crash risk of the conditional-optimal policies, over ``rows`` with deadline ``T``."""
+    rs = [r for r in rows if r["T"] == T]
+    both = [r for r in rs if not (math.isnan(r["zeta"]) or math.isnan(r["conditional_optimum"]))]
+    out = [f"Case Study 2 (deadline T = {T}, {len(rs)} scenario runs):"]
+    if both:
+        gap = np.array([r["conditional_optimum"] - r["zeta"] for r in both])
+        out.append(f"- zeta(T) vs the true conditional optimum ({len(both)} runs where both "
+                   f"are defined): below it by {gap.mean():.3f} on average, by up to "
+                   f"{gap.max():.3f}; equal (within 1e-6) in {int((gap <= 1e-6).sum())}; "
+                   f"never above it (min gap {gap.min():.2e})")
+    cr = [r for r in rs if not math.isnan(r["conditional_crash"])]
+    if cr:
+        extra = np.array([r["conditional_crash"] - r["pmin_crash"] for r in cr])
+        arr = np.array([r["conditional_arrival"] - (1 - r["pmin_crash"]) for r in cr])
+        out.append(f"- extra crash risk of the conditional-optimal policies over the safest: "
+                   f"{extra.mean():.3f} on average, up to {extra.max():.3f} "
+                   f"({int((extra > 1e-6).sum())} of {len(cr)} runs take more risk); their "
+                   f"arrival probability differs from the safest policy's by "
+                   f"{arr.mean():+.3f} on average")
+    sf = [r for r in rs if not math.isnan(r["safest_conditional"])]
+    if sf:
+        d = np.array([r["safest_crash"] - r["pmin_crash"] for r in sf])
+        out.append(f"- safest-then-fastest policies: crash probability equal to the minimum "
+                   f"(largest difference {np.abs(d).max():.1e}); conditional liveness "
+                   f"{np.mean([r['safest_conditional'] for r in sf]):.3f} on average vs "
+                   f"{np.mean([r['conditional_optimum'] for r in both]) if both else math.nan:.3f}"
+                   f" for the conditional optimum")
+    pc = [r for r in rs if not math.isnan(r["paper_crash"])]
+    if pc:
+        extra = np.array([r["paper_crash"] - r["pmin_crash"] for r in pc])
+        out.append(f"- the paper's Pmax [!crash U (x=L & t<=T)] policies: extra crash risk "
+                   f"{extra.mean():.3f} on average, up to {extra.max():.3f}")
+    return out
+
+
+def write_csv(rows, path) -> None:
+    """The rows as CSV (columns :data:`FIELDS`), written atomically."""
+    import io
+    import os
+    import tempfile
+    from pathlib import Path
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=FIELDS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{r[k]:.10g}" if isinstance(r[k], float) else r[k]) for k in FIELDS})
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(buf.getvalue())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def plot_liveness_boxes(rows, output=None, *, Ts=None):
+    """One panel per deadline T with the four boxes of :data:`KINDS` (matplotlib, imported
+    here).  Returns the figure."""
+    from .figures import _pyplot, _save
+
+    plt = _pyplot()
+    Ts = sorted({r["T"] for r in rows}) if Ts is None else list(Ts)
+    fig, axes = plt.subplots(1, len(Ts), figsize=(4.2 * len(Ts) + 1.5, 4.2), squeeze=False)
+    for ax, T in zip(axes[0], Ts):
+        rs = [r for r in rows if r["T"] == T]
+        data = [_finite(rs, k) for k, _ in KINDS]
+        ax.boxplot(data, whis=1.5)
+        ax.set_xticks(range(1, len(KINDS) + 1))
+        ax.set_xticklabels([lab.replace(", ", ",\n") for _, lab in KINDS], fontsize=7)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(f"T = {T} s ({len(rs)} runs)")
+        ax.set_ylabel("P(on time | arrival)")
+    fig.suptitle("Case Study 2: liveness notions over the box-plot scenarios")
+    fig.tight_layout()
+    if output is not None:
+        _save(fig, output, plt)
+    return fig
