@@ -156,10 +156,11 @@ def _solve_at(prod, env, method, model):
     if nl:
         _, qs = prod.decode(prod.mode)
         psi_true[:nl] = qs[1] == HOLDS
-    if graph.prob0a(G, true, psi_true)[prod.init]:
-        raise UndefinedError("the conditional probability is undefined: every scheduler "
-                             "gives the condition probability 0")
-    if prod.init >= nl:   # decided in the initial state (condition holds there)
+    undefined = UndefinedError("the conditional probability is undefined: every scheduler "
+                               "gives the condition probability 0")
+    if prod.init >= nl:
+        if not psi_true[prod.init]:
+            raise undefined   # decided in the initial state: the condition failed
         v = 1.0 if prod.init == nl + SUCC else 0.0
         return (v, v, v, "exact", "conditional (precomputation)", 0,
                 np.zeros(0, np.int64), v, 1.0)
@@ -174,7 +175,12 @@ def _solve_at(prod, env, method, model):
                                "only cycles are self-loops; use method='restart'")
     i0 = prod.init
     if layers is not None:
-        return _dinkelbach(system, Bs, layers, i0)
+        out = _dinkelbach(system, Bs, layers, i0)
+        if out[-1] <= 0:        # the exact pass maximised P(condition): it is 0
+            raise undefined
+        return out
+    if graph.prob0a(G, true, psi_true)[prod.init]:
+        raise undefined
     return _restart(prod, env, i0, psi_true)
 
 
@@ -208,7 +214,7 @@ def _dinkelbach(system, Bs, layers, i0):
         # maximising the condition
         X, best = run(np.column_stack([b_cond, b_succ, b_cond]))
         N, D = float(X[i0, 1]), float(X[i0, 2])
-    v = min(max(N / D, 0.0), 1.0)
+    v = min(max(N / D, 0.0), 1.0) if D > 0 else 0.0
     return (v, v, v, "exact", "conditional (fractional, acyclic)", it, best, N, D)
 
 

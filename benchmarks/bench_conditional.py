@@ -1,0 +1,107 @@
+"""Conditional and lexicographic queries on the headline ADAS MDP, against the unconditional
+liveness query measured in the same run; and the box-plot sweep with them added.
+
+Part 1 (headline scenario (2,25,15,50), published tables): best-of-``--repeat`` wall time of
+
+* the baseline ``Pmax=? [F x=500 & t<21]``,
+* ``Pmax=? [F (x=500 & t<21) || F x=500]`` (exact Dinkelbach passes on the product),
+* ``multilex(Pmin=? [F crash], Pmax=? [F x=500 & t<21])``,
+
+each on a fresh copy of the model (no cached layer plans: what one sweep row costs) and
+again warm; the ratio is to the baseline measured the same way.
+
+Part 2 (``--sweep``): the paper's box-plot scenarios (48 x 3 drivers, or the first
+``--scenarios N``): time of ``run_sweep`` with the default properties, then with
+``liveness-conditional:21`` and ``liveness-safest:21`` added.
+
+Usage::
+
+    python benchmarks/bench_conditional.py [--tables DIR] [--repeat 3] [--sweep]
+                                           [--scenarios N] [--workers W]
+
+Without the published tables the benchmark prints a message and exits with status 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mcadas
+from mcadas.adas.assist import build_adas_mdp
+from mcadas.adas.scenario import Scenario
+from mcadas.adas.tables import load_tables
+
+from _common import DEFAULT_TABLES, best_of  # noqa: E402
+
+QUERIES = [("baseline Pmax [F x=500 & t<21]", "Pmax=? [F x=500 & t<21]", False),
+           ("conditional Pmax [.. || F x=500]", "Pmax=? [F (x=500 & t<21) || F x=500]", False),
+           ("  + memory scheduler", "Pmax=? [F (x=500 & t<21) || F x=500]", True),
+           ("multilex(Pmin crash, Pmax live)",
+            "multilex(Pmin=? [F crash], Pmax=? [F x=500 & t<21])", False),
+           ("  + memory scheduler", "multilex(Pmin=? [F crash], Pmax=? [F x=500 & t<21])",
+            True)]
+
+
+def fresh(model):
+    """A copy without the caches the engine keeps on a model (layer plans, graphs)."""
+    return model.with_()
+
+
+def part1(tables, repeat):
+    sc = Scenario(2, 25, 15, 50)
+    model = build_adas_mdp(sc, tables)
+    print(f"headline ADAS MDP {sc}: {model.n_states} states, {model.n_choices} choices")
+    print(f"{'query':36s} {'cold s':>9s} {'ratio':>7s} {'warm s':>9s} {'ratio':>7s}  value")
+    base = None
+    for name, q, sched in QUERIES:
+        copies = [fresh(model) for _ in range(repeat)]
+        it = iter(copies)
+        t_cold, r = best_of(lambda: mcadas.check(next(it), q, scheduler=sched), repeat)
+        t_warm, r = best_of(lambda: mcadas.check(model, q, scheduler=sched), repeat)
+        if base is None:
+            base = (t_cold, t_warm)
+        print(f"{name:36s} {t_cold:9.4f} {t_cold / base[0]:7.1f} {t_warm:9.4f} "
+              f"{t_warm / base[1]:7.1f}  {r.value:.6f}")
+
+
+def part2(tables, n, workers):
+    from mcadas.adas.liveness import box_plot_scenarios
+    from mcadas.adas.sweep import run_sweep
+
+    scen = [(s.driver, s.v0, s.v1, s.x1) for s in box_plot_scenarios()][:n]
+    print(f"sweep of {len(scen)} box-plot scenario runs (both systems), workers={workers}")
+    t0 = time.perf_counter()
+    run_sweep(scen, tables=tables, workers=workers, progress=False)
+    t_def = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run_sweep(scen, tables=tables, workers=workers, progress=False,
+              properties="default,liveness-conditional:21,liveness-safest:21")
+    t_new = time.perf_counter() - t0
+    print(f"default properties: {t_def:8.1f} s")
+    print(f"+ liveness-conditional:21, liveness-safest:21: {t_new:8.1f} s "
+          f"(ratio {t_new / t_def:.2f})")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tables", default=DEFAULT_TABLES, help="directory with adas_v5/")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--sweep", action="store_true", help="also time the box-plot sweep")
+    ap.add_argument("--scenarios", type=int, default=144)
+    ap.add_argument("--workers", type=int, default=None)
+    args = ap.parse_args(argv)
+    from pathlib import Path
+    d = Path(args.tables) / "adas_v5"
+    if not d.is_dir():
+        print(f"skipped: published tables not found under {args.tables} (need adas_v5/)")
+        return 0
+    tables = load_tables(d)
+    part1(tables, args.repeat)
+    if args.sweep:
+        part2(tables, args.scenarios, args.workers)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
