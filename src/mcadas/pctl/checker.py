@@ -20,6 +20,9 @@ from ..errors import PropertyError, UnsupportedError
 from ..results import CheckResult
 from . import ast as A
 from .expr import evaluate, evaluate_constant
+from .objectives import path_objective as _path_objective
+from .objectives import step_window as _step_window
+from .objectives import steps as _steps
 
 __all__ = ["check_property", "Checker"]
 
@@ -353,32 +356,6 @@ def _reward_name(reward, model):
     return reward
 
 
-def _steps(k, what) -> int:
-    if isinstance(k, bool) or int(k) != k or k < 0:
-        raise PropertyError(f"step bound {what}{k} must be a non-negative integer")
-    return int(k)
-
-
-def _step_window(bound: A.StepBound | None, checker):
-    """(lower_steps, k) for engine.bounded_until_probabilities, or None if unbounded."""
-    if bound is None:
-        return None
-    lo = None if bound.lower is None else _steps(checker.constant(bound.lower), ">=")
-    hi = None if bound.upper is None else _steps(checker.constant(bound.upper), "<=")
-    if lo is not None and bound.lower_strict:
-        lo += 1
-    if hi is not None and bound.upper_strict:
-        if hi == 0:
-            return (0, -1)  # <0: empty window, nothing can hold
-        hi -= 1
-    lo = lo or 0
-    if hi is None:
-        return (lo, None)
-    if hi < lo:
-        return (0, -1)
-    return (lo, hi - lo)
-
-
 def _until(left, right, bound, opt, checker) -> _Values:
     model = checker.model
     env = checker.env
@@ -445,8 +422,8 @@ def _conditional(path: A.Conditional, opt, checker: Checker) -> _Values:
         b = checker._mask(c.operand)
         return _Values.of(engine.conditional_reachability(model, a, b, env=checker.env))
     from ..engine.conditional_mdp import conditional_probabilities
-    goal = _path_objective(g, checker, "goal")
-    cond = _path_objective(c, checker, "condition")
+    goal = _path_objective(g, checker, "goal of a conditional query")
+    cond = _path_objective(c, checker, "condition of a conditional query")
     r = conditional_probabilities(model, goal, cond, opt=opt, env=checker.env,
                                   scheduler=checker.want_scheduler and model.is_mdp)
     out = _Values.of(r.result)
@@ -455,32 +432,6 @@ def _conditional(path: A.Conditional, opt, checker: Checker) -> _Values:
                                  "MDP)",) if model.n_states > model.initial_states.size \
             else out.notes
     return out
-
-
-def _path_objective(path, checker: Checker, what: str):
-    """``F a``, ``a U b`` and their ``<=k`` forms as an engine PathObjective."""
-    from ..engine.product import PathObjective
-
-    n = checker.model.n_states
-    if isinstance(path, A.Eventually):
-        left, right = np.ones(n, bool), checker._mask(path.operand)
-    elif isinstance(path, A.Until):
-        left, right = checker._mask(path.left), checker._mask(path.right)
-    else:
-        raise UnsupportedError(f"the {what} of a conditional query must be F, U, F<=k or "
-                               f"U<=k; got '{path}'")
-    window = _step_window(path.bound, checker)
-    if window is None:
-        return PathObjective(left, right)
-    lo, k = window
-    if lo:
-        raise UnsupportedError(f"lower step bounds are not supported in conditional queries "
-                               f"('{path}')")
-    if k is None:
-        return PathObjective(left, right)
-    if k < 0:   # an empty window: never holds
-        return PathObjective(np.zeros(n, bool), np.zeros(n, bool))
-    return PathObjective(left, right, k)
 
 
 def _robust(node, checker):

@@ -16,20 +16,19 @@ from ..engine.lexicographic import lexicographic_probabilities
 from ..errors import UnsupportedError
 from ..results import CheckResult
 from . import ast as A
+from .objectives import path_objective
 
 __all__ = ["check_multilex"]
 
 
 def check_multilex(checker, node: A.MultiLex, text: str | None = None) -> CheckResult:
-    from .checker import _path_objective
-
     t0 = time.perf_counter()
     model = checker.model
     objectives = []
     for o in node.objectives:
         if isinstance(o.path, A.Conditional):
             raise UnsupportedError("conditional objectives are not supported in multilex(...)")
-        objectives.append((_path_objective(o.path, checker, "objective"), o.opt))
+        objectives.append((path_objective(o.path, checker, "objective of multilex(...)"), o.opt))
     r = lexicographic_probabilities(model, objectives, env=checker.env,
                                     tolerance=checker.lex_tolerance)
     n = model.n_states

@@ -377,7 +377,8 @@ def _expected_text(expected: set[str], before: str = "") -> str:
                                      "PMIN", "PMAX", "RMIN", "RMAX", "PMINMIN", "PMINMAX",
                                      "PMAXMIN", "PMAXMAX", "RMINMIN", "RMINMAX", "RMAXMIN",
                                      "RMAXMAX", "MINMIN", "MINMAX", "MAXMIN", "MAXMAX", "S", "SMIN", "SMAX",
-                                     "LRA", "LRAMIN", "LRAMAX", "FILTER", "MULTI", "C", "I"}
+                                     "LRA", "LRAMIN", "LRAMAX", "FILTER", "MULTI", "MULTILEX",
+                                     "C", "I"}
         if "C" in exp and "I" in exp:
             what = "a reward path formula (F phi, C<=k, C, I=k or S)"
         return what + ("" if not rest or len(rest) > 4 else
