@@ -85,3 +85,54 @@ def test_box_plot_scenarios_are_the_48_of_the_reference(shared_dir):
                 for r in csv.DictReader(fh)}
     ours = {(s.v0, s.v1, s.x1, s.driver) for s in box_plot_scenarios()}
     assert len(ours) == 144 and ours == rows
+
+
+def test_named_properties():
+    from mcadas.adas.properties import for_human, property_text
+
+    assert property_text("liveness-conditional:20") == "Pmax=? [F (x=500 & t<20) || F x=500]"
+    assert property_text("conditional-liveness:20") == "Pmax=? [F (x=500 & t<20) || F x=500]"
+    assert property_text("liveness-safest:20") == \
+        "multilex(Pmin=? [F crash], Pmax=? [F x=500 & t<20])"
+    assert property_text("liveness-safest:20", system="human") == "P=? [F x=500 & t<20]"
+    assert str(for_human(property_text("liveness-safest:20"))) == "P=? [F x = 500 & t < 20]"
+
+
+@pytest.mark.parametrize("name,key,crash_key", [
+    ("liveness-conditional:20", "conditional_optimum", "conditional_crash"),
+    ("liveness-safest:20", "safest_liveness", "safest_crash"),
+    ("paper-liveness:20", "paper_liveness", "paper_crash")])
+def test_synthesize_liveness_names(adas_v5, human_final, headline, name, key, crash_key,
+                                   tmp_path):
+    from mcadas.adas.policy import MemoryPolicy
+    from mcadas.adas.simulate import sample_runs
+    from mcadas.adas.synthesis import HEADLINE, synthesize
+
+    r = synthesize(HEADLINE, adas_v5, name, human_tables=human_final)
+    row = headline[20]
+    assert r.value == pytest.approx(row[key], abs=1e-9)
+    assert r.policy_crash == pytest.approx(row[crash_key], abs=1e-9)
+    assert r.recheck() == pytest.approx(r.value, abs=1e-9)
+    assert r.to_json()["policy_crash"] == pytest.approx(row[crash_key], abs=1e-9)
+    if name != "paper-liveness:20":
+        assert isinstance(r.policy, MemoryPolicy)
+        table = r.policy.table()
+        assert "mode" in table and set(table["mode"]) <= set(r.policy.modes)
+        text = r.policy.to_csv(tmp_path / "p.csv")
+        assert text.splitlines()[0].endswith("mode,action,visits")
+    runs = sample_runs(r.model, 4000, policy=r.policy, seed=1)
+    rate = float(np.mean(runs.crashed))
+    sd = np.sqrt(r.policy_crash * (1 - r.policy_crash) / 4000)
+    assert abs(rate - r.policy_crash) < 4.5 * sd
+
+
+def test_sweep_with_the_liveness_names(adas_v5, human_final, headline):
+    from mcadas.adas.sweep import run_sweep
+
+    rows = run_sweep([(2, 25, 15, 50)], systems="adas", tables=adas_v5,
+                     properties="liveness-conditional:20,liveness-safest:20", progress=False)
+    got = {r["property"]: r["value"] for r in rows}
+    assert not any(r["error"] for r in rows)
+    vals = sorted(got.values())
+    assert vals == pytest.approx(sorted([headline[20]["conditional_optimum"],
+                                         headline[20]["safest_liveness"]]), abs=1e-9)

@@ -409,10 +409,15 @@ def test_evaluate_small(tmp_path):
     pytest.importorskip("matplotlib")
     from mcadas.adas.evaluate import evaluate
 
+    from mcadas.adas import Scenario
+
     ev = evaluate(tmp_path / "ev", tables=TINY, workers=2, n_random=1, seed=1,
-                  grid=("all", "30:31", "20:21", "40"), progress=False)
-    for name in ("grid", "random", "surface", "boxes", "summary"):
+                  grid=("all", "30:31", "20:21", "40"), progress=False,
+                  liveness=[Scenario(2, 30, 20, 40), Scenario(3, 31, 21, 40)])
+    for name in ("grid", "random", "surface", "boxes", "summary", "liveness",
+                 "liveness_boxes"):
         assert ev.files[name].exists()
+    assert "## Case Study 2: which liveness?" in ev.summary
     assert len(read_results(ev.files["grid"])) == 12 * ROWS_PER_SCENARIO
     assert "| average |" in ev.summary and "mean reduction" in ev.summary
     assert "## Time" in ev.files["summary"].read_text()

@@ -51,7 +51,7 @@ class Evaluation:
 def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=None,
              client=None, n_random: int = RANDOM[0], seed: int = 0, T: int = 21,
              grid=GRID, resume: bool = False, figures: bool = True,
-             progress: bool | None = None) -> Evaluation:
+             progress: bool | None = None, liveness=True) -> Evaluation:
     """Run the default evaluation and write CSVs, figures and ``summary.md`` into ``outdir``.
 
     Parameters
@@ -72,6 +72,12 @@ def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=Non
         Continue earlier CSVs in ``outdir`` instead of replacing them.
     figures : bool
         Draw ``surface.png`` and ``boxes.png`` (needs matplotlib).
+    liveness : bool or list of Scenario
+        Case Study 2 (:mod:`mcadas.adas.liveness`) on the paper's 48 box-plot scenarios x 3
+        drivers (or on the given scenarios) at deadline ``T``: ``liveness.csv``, ``liveness.png`` (human conditional,
+        zeta(T), true conditional optimum, safest-then-fastest) and its findings in the
+        summary (how far zeta(T) is from the optimum, the extra crash risk of the
+        conditional-optimal policies).
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -90,8 +96,27 @@ def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=Non
         ev.seconds[name] = time.perf_counter() - t0
         ev.scenarios[name] = len(scen)
         ev.files[name] = path
+    live_rows = None
+    if liveness:
+        from .liveness import box_plot_scenarios, study, write_csv
+        from .sweep import _load_tables
+
+        t0 = time.perf_counter()
+        at = _load_tables(tables)
+        ht = _load_tables(human_tables) if human_tables is not None else at
+        scen2 = box_plot_scenarios() if liveness is True else list(liveness)
+        live_rows = study(scen2, at, (T,), human_tables=ht, progress=progress)
+        ev.files["liveness"] = out / "liveness.csv"
+        write_csv(live_rows, ev.files["liveness"])
+        ev.seconds["liveness"] = time.perf_counter() - t0
+        ev.scenarios["liveness"] = len(live_rows)
     if figures:
         t0 = time.perf_counter()
+        if live_rows:
+            from .liveness import plot_liveness_boxes
+
+            ev.files["liveness_boxes"] = out / "liveness.png"
+            plot_liveness_boxes(live_rows, ev.files["liveness_boxes"])
         ev.files["surface"] = out / "surface.png"
         plot_surface(rows["grid"], ev.files["surface"])
         ev.files["boxes"] = out / "boxes.png"
@@ -99,7 +124,8 @@ def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=Non
         ev.seconds["figures"] = time.perf_counter() - t0
     ev.seconds["total"] = time.perf_counter() - t_all
     ev.summary = summarize(rows, T=T, seconds=ev.seconds, scenarios=ev.scenarios,
-                           tables=tables, human_tables=human_tables, seed=seed)
+                           tables=tables, human_tables=human_tables, seed=seed,
+                           liveness=live_rows)
     ev.files["summary"] = out / "summary.md"
     ev.files["summary"].write_text(ev.summary)
     return ev
@@ -137,7 +163,7 @@ def _describe(tables, fallback=None) -> str:
 
 
 def summarize(rows: dict, *, T: int = 21, seconds=None, scenarios=None, tables=None,
-              human_tables=None, seed=0) -> str:
+              human_tables=None, seed=0, liveness=None) -> str:
     """Markdown: per driver, crash quartiles of both systems, mean reduction, liveness medians.
 
     ``rows`` maps a set name (``grid``, ``random``) to its sweep rows.
@@ -179,6 +205,13 @@ def summarize(rows: dict, *, T: int = 21, seconds=None, scenarios=None, tables=N
                 lines.append(f"| {DRIVER_LABELS[d]} | {len(hv)} | {_q(hv)} | {len(av)} | "
                              f"{_q(av)} |")
             lines.append("")
+    if liveness:
+        from .liveness import summary_lines
+
+        lines += ["## Case Study 2: which liveness?", ""]
+        lines += summary_lines(liveness, T)
+        lines += ["", "(`liveness.csv`, `liveness.png`; see docs/conditional-and-lexicographic.md)",
+                  ""]
     if seconds:
         lines += ["## Time", ""]
         lines += [f"* {k}: {v:.1f} s" for k, v in seconds.items()]

@@ -47,9 +47,9 @@ from scipy.sparse.linalg import spsolve
 from .._display import MAX_ITEMS, MAX_ROWS, clip, html_table, pandas_or_error, short_list
 from ..engine import bottom_sccs
 from ..errors import UserError
-from ..models.scheduler import Scheduler
+from ..models.scheduler import MemoryScheduler, Scheduler
 
-__all__ = ["Policy", "NO_INTERVENTION", "intervention_kind"]
+__all__ = ["Policy", "MemoryPolicy", "NO_INTERVENTION", "intervention_kind"]
 
 #: action labels that leave the human alone (the ADAS's "do nothing" options)
 NO_INTERVENTION = frozenset({"drive", "deadlock", "accel+0", "steer_C1", "suggest_continue"})
@@ -107,11 +107,13 @@ class Policy:
         object.__setattr__(self, "values", vals)
 
     @classmethod
-    def from_result(cls, model, result) -> "Policy":
+    def from_result(cls, model, result) -> "Policy | MemoryPolicy":
         """The policy of a :class:`~mcadas.results.CheckResult` checked with ``scheduler=True``."""
         sched = result.scheduler
         if sched is None:
             raise UserError("the result carries no scheduler; check with scheduler=True")
+        if isinstance(sched, MemoryScheduler):
+            return MemoryPolicy(model, sched, result.property)
         if not isinstance(sched, Scheduler):
             raise UserError("the optimal scheduler of this property depends on the step count "
                             "(a step-bounded query); only memoryless policies can be tabulated")
@@ -325,6 +327,130 @@ class Policy:
                    f"of {int(self.decision_mask.sum())}; expected uses per run: "
                    f"{uses or 'none'}")
         return html_table(rows, header=keys, total=ds.size, caption=caption)
+
+
+@dataclass(frozen=True, eq=False)
+class MemoryPolicy:
+    """A deterministic policy with memory (conditional and lexicographic queries): the same
+    views as :class:`Policy`, over *memory states* (model state, mode), e.g. ``goal open,
+    condition open``.  ``scheduler`` is the :class:`~mcadas.models.scheduler.MemoryScheduler`
+    of a :class:`~mcadas.results.CheckResult`; every memory state it lists is reachable."""
+
+    model: object
+    scheduler: MemoryScheduler
+    property: str = ""
+
+    @_property
+    def modes(self) -> tuple:
+        return self.scheduler.modes
+
+    @_property
+    def rows(self) -> np.ndarray:
+        s = self.scheduler
+        return self.model.group_starts[s.state] + s.choices
+
+    @_property
+    def actions(self) -> np.ndarray:
+        labels = self.model.action_labels
+        if labels is None:
+            return np.array([f"choice {c}" for c in self.scheduler.choices], dtype=object)
+        return labels[self.rows]
+
+    def induced_dtmc(self):
+        """The chain on the memory states (labels and valuations of their model states)."""
+        return self.model.induced_dtmc(self.scheduler)
+
+    def needs_memory(self) -> bool:
+        return self.scheduler.needs_memory()
+
+    def expected_visits(self) -> np.ndarray:
+        """Expected visits per run of each memory state (0 for absorbing ones)."""
+        C = self.scheduler.chain.tocsr()
+        n = C.shape[0]
+        absorbing = np.isclose(C.diagonal(), 1.0)
+        tr = np.flatnonzero(~absorbing)
+        y = np.zeros(n)
+        if tr.size:
+            Q = C[tr][:, tr]
+            rhs = np.zeros(tr.size)
+            pos = {int(s): i for i, s in enumerate(tr)}
+            for s in self.scheduler.initial:
+                if int(s) in pos:
+                    rhs[pos[int(s)]] += 1.0 / self.scheduler.initial.size
+            y[tr] = spsolve((sp.identity(tr.size, format="csc") - Q.T).tocsc(), rhs)
+        return y
+
+    def decision_states(self) -> np.ndarray:
+        """Memory states (indices) whose model state has more than one choice and that are
+        not yet decided."""
+        counts = np.diff(self.model.group_starts)[self.scheduler.state]
+        live = np.array([m != "decided" for m in self.modes])[self.scheduler.mode]
+        return np.flatnonzero((counts > 1) & live)
+
+    def usage(self) -> list[dict]:
+        ds = self.decision_states()
+        visits = self.expected_visits()
+        acts = self.actions
+        out = {}
+        for i in ds:
+            a = str(acts[i])
+            d = out.setdefault(a, {"action": a, "kind": intervention_kind(a), "states": 0,
+                                   "expected_uses": 0.0})
+            d["states"] += 1
+            d["expected_uses"] += float(visits[i])
+        res = sorted(out.values(), key=lambda d: (-d["expected_uses"], d["action"]))
+        for d in res:
+            d["intervenes"] = d["kind"] != "none"
+        return res
+
+    def summary(self) -> dict:
+        return {"modes": list(self.modes), "memory_states": int(self.scheduler.state.size),
+                "needs_memory": bool(self.needs_memory()),
+                "decision_states": int(self.decision_states().size),
+                "reachable_decision_states": int(self.decision_states().size),
+                "expected_interventions": float(sum(u["expected_uses"] for u in self.usage()
+                                                    if u["intervenes"])),
+                "usage": self.usage()}
+
+    def table(self) -> dict[str, np.ndarray]:
+        """One row per reachable undecided decision memory state: ``state``, the model's
+        variables, ``mode`` (the memory mode), ``action`` and ``visits``."""
+        ds = self.decision_states()
+        st = self.scheduler.state[ds]
+        cols: dict[str, np.ndarray] = {"state": st}
+        val = self.model.valuations
+        if val is not None:
+            for name in val.names:
+                cols[name] = val[name][st]
+        cols["mode"] = np.array([self.modes[m] for m in self.scheduler.mode[ds]], dtype=object)
+        cols["action"] = self.actions[ds].astype(str)
+        cols["visits"] = self.expected_visits()[ds]
+        return cols
+
+    def rows_as_dicts(self) -> list[dict]:
+        cols = self.table()
+        keys = list(cols)
+        return [{k: _plain(cols[k][i]) for k in keys} for i in range(len(cols["state"]))]
+
+    def to_csv(self, path=None) -> str:
+        """Write the table as CSV (atomically, if ``path`` is given) and return the text."""
+        cols = self.table()
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        keys = list(cols)
+        w.writerow(keys)
+        fmt = {k: (_fmt_float if np.asarray(cols[k]).dtype.kind == "f" else _fmt_plain)
+               for k in keys}
+        for i in range(len(cols["state"])):
+            w.writerow([fmt[k](cols[k][i]) for k in keys])
+        text = buf.getvalue()
+        if path is not None:
+            _write_atomic(Path(path), text)
+        return text
+
+    def __repr__(self) -> str:
+        return (f"MemoryPolicy({self.property!r}: {self.scheduler.state.size} memory states, "
+                f"modes {list(self.modes)})")
 
 
 def _bottom_states(P: sp.csr_matrix) -> np.ndarray:

@@ -9,7 +9,9 @@ name                          human DTMC                                   human
 ``safety``                    ``P=? [F crash]``                            ``Pmin=? [F crash]``
 ``liveness:T`` (as coded)     ``P=? [F x=L & t<T]``                        ``Pmax=? [F x=L & t<T]``
 ``paper-liveness:T``          ``P=? [!crash U (x=L & t<=T)]``              ``Pmax=? [!crash U (x=L & t<=T)]``
-``conditional-liveness:T``    ``P=? [F (x=L & t<T) || F x=L]``             (not defined for an MDP)
+``conditional-liveness:T``    ``P=? [F (x=L & t<T) || F x=L]``             ``Pmax=? [F (x=L & t<T) || F x=L]``
+``liveness-conditional:T``    (the same as ``conditional-liveness:T``)
+``liveness-safest:T``         ``P=? [F x=L & t<T]``                        ``multilex(Pmin=? [F crash], Pmax=? [F x=L & t<T])``
 ``completeness``              ``P=? [F crash | x=L | t=H]``                ``Pmax=? [F x=L]``
 ============================  ===========================================  ==============================
 
@@ -34,7 +36,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
-from ..errors import UnsupportedError, UserError
+from ..errors import UserError
 from ..pctl import ast as A
 from ..pctl.parser import parse_property
 
@@ -43,7 +45,7 @@ __all__ = ["NAMED_PROPERTIES", "DEFAULT_LIVENESS_T", "property_text", "resolve",
 
 #: the names understood by :func:`property_text`
 NAMED_PROPERTIES = ("safety", "liveness", "paper-liveness", "conditional-liveness",
-                    "completeness")
+                    "liveness-conditional", "liveness-safest", "completeness")
 #: deadline used by ``liveness`` without ``:T``
 DEFAULT_LIVENESS_T = 21
 
@@ -87,7 +89,7 @@ def property_text(spec: str, *, system: str = "adas", length: int = 500,
         raise UserError(f"unknown named property {m.group(1)!r}; use one of "
                         f"{', '.join(NAMED_PROPERTIES)} (liveness names take ':T', e.g. "
                         f"liveness:21) or PCTL text such as 'P=? [F crash]'")
-    takes_t = name.endswith("liveness")
+    takes_t = "liveness" in name
     if arg is not None and not takes_t:
         raise UserError(f"property {name!r} takes no ':T' argument")
     T = DEFAULT_LIVENESS_T
@@ -103,12 +105,13 @@ def property_text(spec: str, *, system: str = "adas", length: int = 500,
         return f"{'P' if human else 'Pmax'}=? [F x={L} & t<{T}]"
     if name == "paper-liveness":
         return f"{'P' if human else 'Pmax'}=? [!crash U (x={L} & t<={T})]"
-    if name == "conditional-liveness":
-        if not human:
-            raise UnsupportedError("conditional-liveness is defined for the human DTMC only "
-                                   "(PRISM cannot check conditional MDP queries, SPEC 7.1); "
-                                   "for the ADAS use liveness:T and divide by 1 - Pmin crash")
-        return f"P=? [F (x={L} & t<{T}) || F x={L}]"
+    if name in ("conditional-liveness", "liveness-conditional"):
+        # on the MDP: the true conditional optimum (docs/conditional-and-lexicographic.md)
+        return f"{'P' if human else 'Pmax'}=? [F (x={L} & t<{T}) || F x={L}]"
+    if name == "liveness-safest":
+        # the safest policies first, then the most often on time among them
+        return f"P=? [F x={L} & t<{T}]" if human else \
+            f"multilex(Pmin=? [F crash], Pmax=? [F x={L} & t<{T}])"
     # completeness
     return f"P=? [F crash | x={L} | t={int(horizon)}]" if human else f"Pmax=? [F x={L}]"
 
@@ -127,6 +130,8 @@ def for_human(prop) -> A.Expr:
     """The same query for the human chain: ``Pmin``/``Pmax`` (and ``Rmin``/``Rmax``) become
     ``P``/``R`` (a DTMC has no choices to optimise over)."""
     node = parse_property(prop) if isinstance(prop, str) else prop
+    if isinstance(node, A.MultiLex):   # the human has one policy: the last objective
+        node = node.objectives[-1]
     return _strip_opt(node)
 
 

@@ -159,8 +159,9 @@ def sample_runs(model, n_runs: int = 1000, *, policy=None, seed=None,
     model : Dtmc or Mdp
         An MDP needs ``policy``.
     n_runs : int
-    policy : Policy, Scheduler or array of int, optional
-        The memoryless policy resolving the MDP's choices.
+    policy : Policy, MemoryPolicy, Scheduler, MemoryScheduler or array of int, optional
+        The policy resolving the MDP's choices (with memory: the runs follow its chain on
+        the memory states, whose valuations are those of their model states).
     seed : int or numpy.random.Generator, optional
     max_steps : int
         Safety cap on the number of steps (the ADAS models absorb within ~80 steps).
@@ -174,9 +175,9 @@ def sample_runs(model, n_runs: int = 1000, *, policy=None, seed=None,
     if model.is_mdp:
         if policy is None:
             raise UserError("an MDP needs a policy to be simulated (e.g. synthesize(...).policy)")
-        from .policy import Policy
+        from .policy import MemoryPolicy, Policy
 
-        sched = policy.scheduler if isinstance(policy, Policy) else policy
+        sched = policy.scheduler if isinstance(policy, (Policy, MemoryPolicy)) else policy
         chain = model.induced_dtmc(sched)
     else:
         chain = model

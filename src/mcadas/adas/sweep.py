@@ -257,7 +257,8 @@ def _key(s) -> tuple[str, str, str, str]:
 
 
 # --------------------------------------------------------------------------- properties
-_NAMED = ("safety", "liveness", "end", "default")
+_NAMED = ("safety", "liveness", "end", "default", "liveness-conditional", "liveness-safest",
+          "conditional-liveness", "paper-liveness")
 
 
 def default_properties(system: str, T: Iterable[int] = DEFAULT_T) -> list[str]:
@@ -295,6 +296,12 @@ def _named(names: Sequence[str], system: str) -> list[str]:
         elif base == "liveness":
             ts = parse_axis(arg, name="liveness T") if arg.strip() else list(DEFAULT_T)
             out.extend(f"{_op(system, 'live')}=? [F x=500 & t<{t}]" for t in ts)
+        elif base in ("liveness-conditional", "liveness-safest", "conditional-liveness",
+                      "paper-liveness"):
+            from .properties import property_text
+
+            ts = parse_axis(arg, name=f"{base} T") if arg.strip() else [21]
+            out.extend(property_text(f"{base}:{t}", system=system) for t in ts)
         else:
             raise SweepError(f"unknown property name {name!r}; use safety, liveness, "
                              f"liveness:T (e.g. liveness:21 or liveness:16:26), end or default, "
@@ -362,7 +369,7 @@ def resolve_properties(spec=None, *, systems: Sequence[str] = SYSTEMS) -> dict[s
                     texts = [str(p.node) for p in pf.properties]
                 except UserError:
                     texts = []
-                if not all(re.match(r"(filter\(|[PRST](min|max)?\s*[=<>{\[])", t)
+                if not all(re.match(r"(filter\(|multilex\(|[PRST](min|max)?\s*[=<>{\[])", t)
                            for t in texts):
                     texts = []      # a bare word parses as a label, not as a query
                 if not texts:

@@ -136,7 +136,10 @@ class SynthesisResult:
     model, human_model
         The MDP and the human DTMC.
     policy
-        The optimal memoryless policy (:class:`~mcadas.adas.policy.Policy`).
+        The optimal policy: memoryless (:class:`~mcadas.adas.policy.Policy`), or with memory
+        for conditional and ``multilex`` queries (:class:`~mcadas.adas.policy.MemoryPolicy`).
+    policy_crash
+        The crash probability of that policy (for liveness queries: the risk it takes).
     build_s, solve_s, human_s
         Seconds to build the MDP, to solve it (with the scheduler) and for the whole human
         check (build + solve).
@@ -158,6 +161,8 @@ class SynthesisResult:
     tables: str = ""
     human_tables: str = ""
     _notes: tuple = field(default_factory=tuple)
+    #: P(F crash) under the policy found (re-checked on its induced chain)
+    policy_crash: float | None = None
 
     @property
     def states(self) -> int:
@@ -189,6 +194,7 @@ class SynthesisResult:
                "value": _num(self.value), "accuracy": r.accuracy,
                "lower": _num(r.value_lower), "upper": _num(r.value_upper), "method": r.method,
                "human_value": _num(self.human_value),
+               "policy_crash": _num(self.policy_crash),
                "states": self.states, "choices": self.choices,
                "transitions": self.transitions,
                "human_states": None if self.human_model is None else self.human_model.n_states,
@@ -207,8 +213,9 @@ class SynthesisResult:
 
     def __repr__(self) -> str:
         hv = "-" if self.human_value is None else f"{self.human_value:.10g}"
+        pc = "-" if self.policy_crash is None else f"{self.policy_crash:.6g}"
         return (f"SynthesisResult({self.scenario}, {self.property!r}: {self.result.summary()}; "
-                f"human {hv}; {self.states} states, {self.choices} choices)")
+                f"human {hv}; policy crash {pc}; {self.states} states, {self.choices} choices)")
 
     def _repr_html_(self) -> str:
         hv = "-" if self.human_result is None else self.human_result.summary()
@@ -217,6 +224,8 @@ class SynthesisResult:
                            ["ADAS MDP", (f"{self.states} states, {self.choices} choices, "
                                          f"{self.transitions} transitions")],
                            ["policy", repr(self.policy)],
+                           ["crash probability of the policy",
+                            "-" if self.policy_crash is None else f"{self.policy_crash:.6g}"],
                            ["time", f"{self.time_s:.3g} s"]], caption="SynthesisResult")
 
 
@@ -313,15 +322,19 @@ def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]
     iv = Interventions() if interventions is None else interventions
     text = resolve(prop, system="adas", scenario=scenario)
     node = parse_property(text)
-    if not (isinstance(node, A.ProbOp) and node.opt in ("min", "max") and node.bound is None):
+    if not (isinstance(node, A.MultiLex) or (isinstance(node, A.ProbOp)
+                                             and node.opt in ("min", "max")
+                                             and node.bound is None)):
         raise UnsupportedError(
-            f"synthesis needs a Pmin=? or Pmax=? query, got {text!r} (e.g. 'Pmin=? [F crash]' "
-            f"or 'Pmax=? [F x=500 & t<21]')")
+            f"synthesis needs a Pmin=? or Pmax=? query (or multilex(...)), got {text!r} (e.g. "
+            f"'Pmin=? [F crash]', 'Pmax=? [F x=500 & t<21]' or liveness-safest:21)")
     t0 = time.perf_counter()
     model = build_adas_mdp(scenario, tables, iv, lc_decimals=lc_decimals)
     t1 = time.perf_counter()
     r = _api().check(model, node, env=env, scheduler=True)
     policy = Policy.from_result(model, r)
+    # the crash probability of the policy found (on its induced chain)
+    crash = float(_api().check(policy.induced_dtmc(), "P=? [F crash]", env=env).value)
     t2 = time.perf_counter()
     hr = hm = None
     hv = None
@@ -332,7 +345,7 @@ def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]
         hr, hm, hv, hs = vr.result, vr.model, vr.value, vr.time_s
     return SynthesisResult(scenario, r.property, iv, float(r.value), hv, r, hr, model, hm,
                            policy, t1 - t0, t2 - t1, hs, getattr(tables, "source", ""),
-                           getattr(ht, "source", "") if human else "")
+                           getattr(ht, "source", "") if human else "", policy_crash=crash)
 
 
 # ----------------------------------------------------------------------------- case study 1

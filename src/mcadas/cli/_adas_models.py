@@ -126,6 +126,10 @@ def register(adas_parser, sub) -> None:
     m.add_argument("--human-tables", metavar="DIR",
                    help="tables of the human chain (default: the C1 rows of --tables)")
     m.add_argument("--plot", metavar="FIGURE.png", help="draw the first run of each system")
+    m.add_argument("--property", default="Pmin=? [F crash]",
+                   help="the query whose optimal ADAS policy is simulated (default the safest, "
+                        "Pmin=? [F crash]; e.g. liveness-conditional:20, liveness-safest:20: "
+                        "policies with memory)")
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.set_defaults(func=cmd_simulate)
 
@@ -324,9 +328,14 @@ def cmd_synthesize(args) -> int:
     hp = r.human_result.property if r.human_result is not None else "-"
     print(f"human alone, {hp}: {_fmt(r.human_value)} ({r.human_model.n_states} states; "
           f"tables: {r.human_tables})")
+    for n in r.result.notes:
+        print(f"  note: {n}")
+    print(f"crash probability of the policy found: {_fmt(r.policy_crash)}")
     summ = r.policy.summary()
+    mem = (f" ({summ['memory_states']} memory states, modes: {', '.join(summ['modes'])})"
+           if "modes" in summ else "")
     print(f"policy: {summ['reachable_decision_states']} reachable decision states of "
-          f"{summ['decision_states']}; expected uses per run: {_usage_line(r.policy)}")
+          f"{summ['decision_states']}{mem}; expected uses per run: {_usage_line(r.policy)}")
     if args.policy:
         print(f"policy table written to {args.policy}")
     return 0
@@ -443,7 +452,8 @@ def _simulate(args):
         vr = verify(sc, ht)
         out["human"] = (sample_runs(vr.model, args.runs, seed=rng), vr.value, vr.property)
     if adas_tables is not None:
-        sr = synthesize(sc, adas_tables, "Pmin=? [F crash]", human=False)
+        sr = synthesize(sc, adas_tables, getattr(args, "property", "Pmin=? [F crash]"),
+                        human=False)
         out["adas"] = (sample_runs(sr.model, args.runs, policy=sr.policy, seed=rng), sr.value,
                        sr.property)
     return sc, out

@@ -82,6 +82,9 @@ def register(adas_parser, sub) -> None:
                    help="random scenarios for the box plots (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--T", type=int, default=21, help="box-plot liveness deadline (default 21)")
+    p.add_argument("--no-liveness", action="store_true",
+                   help="skip Case Study 2 (zeta(T) vs the true conditional optimum and the "
+                        "safest-then-fastest policies on the 48 box-plot scenarios x 3 drivers)")
     _add_run_options(p)
     p.set_defaults(func=_cmd_evaluate)
 
@@ -136,7 +139,8 @@ def _cmd_evaluate(args) -> int:
 
     ev = evaluate(args.output, tables=args.tables, human_tables=args.human_tables,
                   workers=args.workers, client=args.dask, n_random=args.sample,
-                  seed=args.seed, T=args.T, resume=args.resume, progress=_progress(args))
+                  seed=args.seed, T=args.T, resume=args.resume, progress=_progress(args),
+                  liveness=not args.no_liveness)
     print(ev.summary)
     print("wrote " + ", ".join(str(p) for p in ev.files.values()))
     return 0
