@@ -67,7 +67,7 @@ def test_named_properties(spec, system, text):
 
 
 @pytest.mark.parametrize("spec", ["livenes:21", "liveness:x", "liveness:0", "safety:3",
-                                  "conditional-liveness:21"])
+                                  "liveness-safest:0"])
 def test_bad_named_properties(spec):
     with pytest.raises(UserError):
         property_text(spec, system="adas")

@@ -215,7 +215,7 @@ def test_case_study_without_matplotlib(capsys, adas_dir, tmp_path, monkeypatch):
     ["synthesize", "--interventions", "brake"],
     ["synthesize", "--gamma", "1.5"],
     ["synthesize", "--property", "P=? [F crash]"],
-    ["synthesize", "--property", "conditional-liveness:21"],
+    ["synthesize", "--property", "conditional-liveness:x"],
     ["build", "-o", "model.txt"],
     ["simulate", "--runs", "0"],
     ["simulate", "--system", "robot"],
