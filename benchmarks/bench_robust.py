@@ -80,6 +80,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
+    from mcadas.pctl.parser import parse_property
+    parse_property("Pmin=? [F crash]")        # build the property parser once, untimed
     tables = load_tables(DEFAULT_TABLES / "adas_v5")
     head = Scenario("average", 25, 15, 50)
     m, _ = interval_adas_mdp(head, tables, confidence=0.95)

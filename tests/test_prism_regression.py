@@ -40,6 +40,10 @@ def _prop_files():
     out = []
     for props in sorted(VERIFY.rglob("*.props")):
         model = props.with_name(props.name[:-len(".props")])
+        # interval models (idtmcs/, imdps/): stormpy's default build rejects interval
+        # updates; they are checked by mcadas alone in test_prism_regression_interval.py
+        if props.parent.name in ("idtmcs", "imdps"):
+            continue
         if model.suffix in MODEL_EXTS and model.exists():
             out.append(props)
     return out

@@ -411,3 +411,39 @@ def test_acyclic_pass_lets_a_minimising_controller_stay_forever():
                                             scheduler=True)
     assert r.values[0] == pytest.approx(0.5) and r.scheduler.choices[0] == 1
     assert r.method.startswith("acyclic")
+
+
+# ----------------------------------------------------------------------------- PRISM language
+def test_prism_language_interval_updates_and_renaming():
+    from mcadas.prism import build
+
+    text = """
+dtmc
+const double e = 0.1;
+module A
+  a : [0..2];
+  [go] a=0 -> [0.5-e, 0.5+e] : (a'=1) + [0.5-e, 0.5+e] : (a'=2);
+  [done] a>0 -> true;
+endmodule
+module B = A [a=b] endmodule
+label "one" = a=1 & b=1;
+"""
+    m = build(text)
+    assert isinstance(m, IntervalDtmc) and m.n_states == 5
+    # synchronised, the two coins' intervals multiply (as in PRISM): each of the four
+    # outcomes in [0.16, 0.36], and nature picks any distribution within them
+    lo = mcadas.check(m, 'Pmin=? [F "one"]').value
+    hi = mcadas.check(m, 'Pmax=? [F "one"]').value
+    assert lo == pytest.approx(0.4 * 0.4) and hi == pytest.approx(0.6 * 0.6)
+
+
+def test_prism_language_interval_errors():
+    from mcadas.errors import PrismError
+    from mcadas.prism import build
+
+    with pytest.raises(PrismError, match="admit no distribution"):
+        build("dtmc\nmodule M\n s:[0..1];\n [] s=0 -> [0.1,0.2]:(s'=1) + [0.1,0.2]:(s'=0);\n"
+              " [] s=1 -> true;\nendmodule\n")
+    with pytest.raises(PrismError, match=r"interval \[0\.5, 0\.4\] is empty"):
+        build("dtmc\nmodule M\n s:[0..1];\n [] s=0 -> [0.5,0.4]:(s'=1) + [0.5,0.6]:(s'=0);\n"
+              " [] s=1 -> true;\nendmodule\n")

@@ -510,7 +510,7 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
         up = None
         upper_known = False
     it = 0
-    next_try = 64
+    inner = 0.1 * eps          # optimistic phase: iterate until steps are this small ...
     while it < env.max_iterations:
         it += 1
         nl = op(lo)
@@ -525,18 +525,19 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
             if _converged(lo[states], up[states], eps, rel):
                 return ((lo + up) / 2, lo, np.maximum(up, lo), "bounded", "interval (robust)",
                         it, _ctrl_rows(op, lo, ctrl, n))
-        small = bool(((diff <= eps * np.abs(nl) * 0.1) | (diff == 0)).all()) if rel else \
-            bool((diff <= eps * 0.1).all())
-        if (small and it >= 2) or it >= next_try:
-            next_try = it * 2
-            if small:
-                u = _certify(op, lo, states, eps, rel)
-                if u is not None:
-                    if upper_known:
-                        u = np.minimum(u, up)
-                    return ((lo + u) / 2, lo, u, "bounded",
-                            "interval (robust, verified upper bound)", it,
-                            _ctrl_rows(op, lo, ctrl, n))
+        small = bool(((diff <= inner * np.abs(nl)) | (diff == 0)).all()) if rel else \
+            bool((diff <= inner).all())
+        if small and it >= 2:
+            # ... then verify a guess above (Hartmanns & Kaminski); on failure iterate on
+            # with a smaller step threshold
+            u = _certify(op, lo, states, eps, rel)
+            if u is not None:
+                if upper_known:
+                    u = np.minimum(u, up)
+                return ((lo + u) / 2, lo, u, "bounded",
+                        "interval (robust, verified upper bound)", it,
+                        _ctrl_rows(op, lo, ctrl, n))
+            inner = max(inner / 10, 1e-16)
         if not np.isfinite(lo).all() or (lo > 1e300).any():
             from ..errors import NumericalError
             raise NumericalError("values overflow: expected rewards are not finite")

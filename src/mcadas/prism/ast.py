@@ -70,13 +70,18 @@ class Variable:
 
 @dataclass(frozen=True)
 class Update:
-    """One probabilistic branch: ``prob : (x'=e1) & (y'=e2)``; ``prob`` None means 1."""
+    """One probabilistic branch: ``prob : (x'=e1) & (y'=e2)``; ``prob`` None means 1.  In an
+    interval model ``[prob, upper] : ...`` (``upper`` not None): the probability lies in
+    ``[prob, upper]``."""
 
     prob: A.Expr | None
     assignments: tuple[tuple[str, A.Expr], ...]
+    upper: A.Expr | None = None
 
     def __str__(self) -> str:
         body = " & ".join(f"({v}' = {e})" for v, e in self.assignments) or "true"
+        if self.upper is not None:
+            return f"[{self.prob}, {self.upper}] : {body}"
         return body if self.prob is None else f"{self.prob} : {body}"
 
 

@@ -137,6 +137,9 @@ class _Program:
     def __init__(self, program: P.Program, constants: Mapping[str, object]):
         self.program = program
         self.source = program.source
+        #: an interval model: some update has a probability interval [lo, hi]
+        self.interval = any(getattr(u, "upper", None) is not None for m in program.modules
+                            for c in m.commands for u in c.updates)
         self.constants = constant_values(program, constants)
         positions = getattr(program, "_positions", {})
         cc = Compiler({}, self.constants, program.formulas, positions, self.source)
@@ -284,6 +287,12 @@ class _Program:
                 if pe.kind == "bool":
                     raise self.comp.error(u.prob, f"type error: the probability '{u.prob}' is "
                                                   f"a boolean", cmd.pos)
+            if getattr(u, "upper", None) is not None:     # interval [prob, upper]
+                pu = self.comp.compile(u.upper, cmd.pos)
+                if pu.kind == "bool":
+                    raise self.comp.error(u.upper, f"type error: the probability bound "
+                                                   f"'{u.upper}' is a boolean", cmd.pos)
+                pe = (pe, pu)
             assigns = []
             seen = set()
             for name, ex in u.assignments:
@@ -567,25 +576,48 @@ class _Updates:
         self.targets = targets
 
 
+def _prob_values(prog, cmd, packed, pe, sub, n):
+    if pe.is_const:
+        pc = float(pe.const)
+        if pc < 0:
+            raise _state_error(prog, cmd, packed, 0, f"the update probability {pc!r} is "
+                                                     f"negative")
+        return np.full(n, pc)
+    p = np.broadcast_to(np.asarray(pe.fn(sub), np.float64), (n,))
+    if (p < 0).any():
+        k = int(np.flatnonzero(p < 0)[0])
+        raise _state_error(prog, cmd, packed, k, f"the update probability "
+                                                 f"{float(p[k])!r} is negative")
+    return p
+
+
 def _evaluate_updates(prog: _Program, cmd: _Cmd, packed: np.ndarray) -> _Updates:
+    """Probabilities (n,) per update, or (n, 2) lower/upper bounds in an interval model."""
     sub = _Cols(packed, prog.var)
     n = packed.shape[0]
+    interval = prog.interval
     total = 0.0
+    total_hi = 0.0
     probs, targets = [], []
     for pe, assigns in cmd.updates:
-        if pe.is_const:
-            pc = float(pe.const)
-            if pc < 0:
-                raise _state_error(prog, cmd, packed, 0, f"the update probability {pc!r} is "
-                                                         f"negative")
-            p = np.full(n, pc)
-            total = total + pc
+        if isinstance(pe, tuple):
+            lo = _prob_values(prog, cmd, packed, pe[0], sub, n)
+            hi = _prob_values(prog, cmd, packed, pe[1], sub, n)
+            bad = lo > hi
+            if bad.any():
+                k = int(np.flatnonzero(np.broadcast_to(bad, (n,)))[0])
+                raise _state_error(prog, cmd, packed, k, f"the probability interval "
+                                                         f"[{float(lo[k])!r}, {float(hi[k])!r}]"
+                                                         f" is empty")
+            p = np.column_stack([lo, hi])
         else:
-            p = np.broadcast_to(np.asarray(pe.fn(sub), np.float64), (n,))
-            if (p < 0).any():
-                k = int(np.flatnonzero(p < 0)[0])
-                raise _state_error(prog, cmd, packed, k, f"the update probability "
-                                                         f"{float(p[k])!r} is negative")
+            p = _prob_values(prog, cmd, packed, pe, sub, n)
+            if interval:
+                p = np.column_stack([p, p])
+        if interval:
+            total = total + p[:, 0]
+            total_hi = total_hi + p[:, 1]
+        else:
             total = total + p
         tgt = packed.copy() if assigns else packed
         for v, e in assigns:
@@ -608,6 +640,17 @@ def _evaluate_updates(prog: _Program, cmd: _Cmd, packed: np.ndarray) -> _Updates
             tgt[:, v.word] = (w & ~(v.mask << v.shift)) | ((val - v.low) << v.shift)
         probs.append(p)
         targets.append(tgt)
+    if interval:
+        bad = ~((np.broadcast_to(total, (n,)) <= 1.0 + PROB_TOLERANCE)
+                & (np.broadcast_to(total_hi, (n,)) >= 1.0 - PROB_TOLERANCE))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            lo_k = float(np.broadcast_to(total, (n,))[k])
+            hi_k = float(np.broadcast_to(total_hi, (n,))[k])
+            raise _state_error(prog, cmd, packed, k, f"the update probability intervals admit "
+                                                     f"no distribution (lower bounds sum to "
+                                                     f"{lo_k!r}, upper bounds to {hi_k!r})")
+        return _Updates(probs, targets)
     if np.ndim(total) == 0:
         if not abs(total - 1.0) <= PROB_TOLERANCE:
             raise _state_error(prog, cmd, packed, 0, f"the update probabilities sum to "
@@ -765,7 +808,7 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
         else:
             src = np.zeros(0, np.int64)
             tgt = np.zeros((0, W), np.int64)
-            prob = np.zeros(0)
+            prob = np.zeros((0, 2)) if prog.interval else np.zeros(0)
             grp = np.zeros(0, np.int32)
             ck = uk = np.zeros(0, np.int64)
         has = np.zeros(m, bool)
@@ -781,11 +824,12 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
             dead_l.append(dead + base)
             src = np.concatenate([src, dead])
             tgt = np.concatenate([tgt, frontier[dead]])
-            prob = np.concatenate([prob, np.ones(dead.size)])
+            prob = np.concatenate([prob, np.ones((dead.size, 2) if prog.interval
+                                                 else dead.size)])
             grp = np.concatenate([grp, np.full(dead.size, dead_group, np.int32)])
             ck = np.concatenate([ck, np.zeros(dead.size, np.int64)])
             uk = np.concatenate([uk, np.zeros(dead.size, np.int64)])
-        keep = prob != 0
+        keep = (prob[:, 1] != 0) if prog.interval else (prob != 0)
         if not keep.all():
             src, tgt, prob, grp, ck, uk = (src[keep], tgt[keep], prob[keep], grp[keep],
                                            ck[keep], uk[keep])
@@ -801,7 +845,7 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
             over = n_choice > 1
             if over.any():
                 info.n_overlapping += int(over.sum())
-                prob = prob / n_choice[src]
+                prob = prob / (n_choice[src][:, None] if prog.interval else n_choice[src])
         # successors: ids of known states, new ones numbered by first occurrence
         keys = _keys(tgt)
         uniq, first, inv = np.unique(keys, return_index=True, return_inverse=True)
@@ -906,7 +950,25 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
         warnings.warn(msg, PrismWarning, stacklevel=3)
     init_ids = np.arange(init.shape[0])
     row = np.concatenate(rows_l)
-    if is_dtmc:
+    if prog.interval:
+        from ..models.interval import IntervalDtmc, IntervalMdp
+        if is_dtmc:
+            model = IntervalDtmc(_csr(row, col, prob[:, 0], n, n), _csr(row, col, prob[:, 1], n, n),
+                                 initial_states=init_ids, labels=labels, rewards=rew_models,
+                                 valuations=vals)
+        else:
+            row_state = np.concatenate(row_state_l)
+            groups = np.concatenate(row_group_l)
+            counts = np.bincount(row_state, minlength=n)
+            gs = np.concatenate([[0], np.cumsum(counts)])
+            acts = np.array(group_action, dtype=object)[groups]
+            has_act = any(a is not None for a in group_action)
+            R = row_state.size
+            model = IntervalMdp(_csr(row, col, prob[:, 0], R, n), _csr(row, col, prob[:, 1], R, n),
+                                group_starts=gs, initial_states=init_ids, labels=labels,
+                                rewards=rew_models, valuations=vals,
+                                action_labels=acts if has_act else None)
+    elif is_dtmc:
         model = Dtmc(_csr(row, col, prob, n, n), initial_states=init_ids, labels=labels,
                      rewards=rew_models, valuations=vals)
     else:

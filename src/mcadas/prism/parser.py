@@ -127,6 +127,9 @@ class _Build(_ExprBuild):
     def prob_update(self, prob, assignments):
         return P.Update(prob, assignments)
 
+    def interval_update(self, _lsqb, lower, upper, assignments):
+        return P.Update(lower, assignments, upper)
+
     def assignments(self, *items):
         return tuple(items)
 
@@ -551,7 +554,8 @@ def _rename(name, base, renames, pos, modules, formulas, err) -> P.Module:
     for c in src.commands:
         act = None if c.action is None else mapping.get(c.action, c.action)
         ups = tuple(P.Update(e(u.prob), tuple((mapping.get(x, x), e(val))
-                                              for x, val in u.assignments))
+                                              for x, val in u.assignments),
+                             None if u.upper is None else e(u.upper))
                     for u in c.updates)
         cmds.append(P.Command(act, e(c.guard), ups, c.pos))
     return P.Module(name, tuple(vars_), tuple(cmds), pos)
