@@ -372,8 +372,10 @@ def test_input_validation():
         simulate_lane_changes([1, 1], 10, 20, 20, gains=np.ones((3, 3)), runs=2)
     with pytest.raises(ValueError, match="gains"):
         simulate_control_table(gains=[(1.0, 2.0)], runs=1)
-    with pytest.raises(TypeError, match="progress"):
+    with pytest.raises(ValueError, match="progress must be one of auto, bar, log, none"):
         simulate_lane_changes(1, 10, 20, 20, runs=2, progress="yes")
+    with pytest.raises(TypeError, match="progress"):
+        simulate_lane_changes(1, 10, 20, 20, runs=2, progress=3.5)
 
 
 def test_progress_bar_reports_rows():

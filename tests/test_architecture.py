@@ -40,8 +40,9 @@ def _imports(path: Path, module: str, top_level_only: bool = False):
 
 ALLOWED = {
     # layer prefix: mcadas modules it may import (mcadas._display: the standard-library
-    # helpers of the notebook displays, usable by every layer)
-    "mcadas.models": {"mcadas.models", "mcadas.errors", "mcadas._display"},
+    # helpers of the notebook displays, usable by every layer; mcadas._atomic: the one
+    # atomic file writer)
+    "mcadas.models": {"mcadas.models", "mcadas.errors", "mcadas._display", "mcadas._atomic"},
     "mcadas.engine": {"mcadas.engine", "mcadas.models", "mcadas.errors"},
     "mcadas.pctl": {"mcadas.pctl", "mcadas.engine", "mcadas.models", "mcadas.errors",
                     "mcadas.results"},
@@ -54,7 +55,8 @@ ALLOWED = {
     "mcadas.prism": {"mcadas.prism", "mcadas.pctl", "mcadas.models", "mcadas.errors",
                      "mcadas.progress"},
     "mcadas.errors": set(),
-    "mcadas.progress": set(),
+    "mcadas.progress": {"mcadas.errors"},
+    "mcadas._atomic": {"mcadas.errors"},
 }
 BUILDERS = ["mcadas.adas.tables", "mcadas.adas.driver", "mcadas.adas.assist",
             "mcadas.adas.scenario"]

@@ -122,7 +122,10 @@ def test_npz_unknown_version_refused(tmp_path):
 
 
 @pytest.mark.parametrize("content, message", [
-    (b"not a zip", "not a valid .npz"),
+    (b"not a zip", r"not an \.npz file \(no zip archive\)"),
+    (b"", r"not an \.npz file"),
+    (b"\x93NUMPY\x01\x00garbage", r"a single \.npy array"),
+    (b"PK\x03\x04truncated zip", r"corrupt \.npz file"),
     (None, "missing array"),
 ])
 def test_npz_bad_files(tmp_path, content, message):
@@ -138,8 +141,22 @@ def test_npz_bad_files(tmp_path, content, message):
 def test_npz_rejects_pickles(tmp_path):
     p = tmp_path / "obj.npz"
     np.savez(p, format_version=np.array([{"x": 1}], dtype=object))
-    with pytest.raises(FormatError):
+    with pytest.raises(FormatError, match="never loads") as e:
         read_npz(p)
+    assert "allow_pickle" not in str(e.value) and "pickle.load" not in str(e.value)
+
+
+@pytest.mark.parametrize("content", [b"garbage\n", bytes(range(256)) * 4,
+                                     b"\x93NUMPY\x01\x00\x76\x00{'descr': '|O'}"])
+def test_garbage_npz_never_suggests_unpickling(tmp_path, capsys, content):
+    from mcadas.cli import main
+
+    p = tmp_path / "g.npz"
+    p.write_bytes(content)
+    rc = main(["info", str(p)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith(f"mcadas: error: {p}: ") and err.count("\n") == 1
+    assert "pickle" not in err.lower()
 
 
 # ----------------------------------------------------------------------------- PRISM explicit

@@ -118,3 +118,16 @@ class MissingDependencyError(UserError, ImportError):
 class UndefinedError(PropertyError):
     """A value that does not exist, e.g. a conditional probability whose condition has
     probability 0 under every scheduler."""
+
+
+class InvalidArgumentError(UserError, ValueError):
+    """A function argument outside its domain (a count, a shape, a name).  ``parameter`` names
+    the argument when known."""
+
+    def __init__(self, message: str, *, parameter: str | None = None):
+        super().__init__(message)
+        self.parameter = parameter
+
+
+class InvalidTypeError(UserError, TypeError):
+    """A function argument of the wrong type (e.g. a path where a Tables object is needed)."""

@@ -41,7 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import InvalidTypeError, UserError
 from ..models.model import Mdp
 from .driver import (_BASE_ACTIONS, A_MAX, A_MIN, ADAS_VARIABLES, _check_decimals,
                      _check_tables, _explore, _labels, _Rules, _valuations)
@@ -181,13 +181,13 @@ def build_adas_mdp(scenario: Scenario, tables: Tables, interventions: Interventi
 
 def _adas_rules(scenario, tables, interventions, *, lc_decimals=2, keep_lc_branches=False):
     if not isinstance(scenario, Scenario):
-        raise TypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
-                        f"got {type(scenario).__name__}")
+        raise InvalidTypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
+                               f"got {type(scenario).__name__}")
     _check_tables(tables)
     _check_decimals(lc_decimals)
     iv = Interventions() if interventions is None else interventions
     if not isinstance(iv, Interventions):
-        raise TypeError(f"interventions must be an Interventions, got {type(iv).__name__}")
+        raise InvalidTypeError(f"interventions must be an Interventions, got {type(iv).__name__}")
     control = tables.control
     if iv.steer:
         if control.n_gains < 3:

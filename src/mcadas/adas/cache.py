@@ -15,11 +15,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+from ..errors import InvalidTypeError
+from .._atomic import atomic_write
 
 __all__ = ["CacheWarning", "default_cache_dir", "cache_key", "cache_path", "load_entry",
            "store_entry", "cached"]
@@ -29,6 +31,10 @@ _KEY_FIELD = "__cache_key__"
 
 class CacheWarning(UserWarning):
     """A cache file was unreadable, inconsistent or could not be written."""
+
+
+class _Mismatch(Exception):
+    """A cache file made with other parameters (caught inside :func:`load_entry`)."""
 
 
 def default_cache_dir(cache_dir=None) -> Path:
@@ -64,7 +70,7 @@ def _jsonable(obj):
         return obj.item()
     if isinstance(obj, np.ndarray):
         return obj.tolist()
-    raise TypeError(f"cache parameter of type {type(obj).__name__} is not JSON serialisable")
+    raise InvalidTypeError(f"cache parameter of type {type(obj).__name__} is not JSON serialisable")
 
 
 def cache_path(name: str, params: dict, cache_dir=None) -> Path:
@@ -96,7 +102,7 @@ def load_entry(path, params: dict, fields) -> dict | None:
         with np.load(path, allow_pickle=False) as z:
             stored = str(z[_KEY_FIELD])
             if stored != cache_key(params):
-                raise ValueError("parameter record does not match")
+                raise _Mismatch("parameter record does not match")
             out = {f: np.array(z[f]) for f in fields}
     except Exception as e:  # noqa: BLE001 - a bad cache file must never be fatal
         warnings.warn(f"ignoring unreadable cache file {path} ({type(e).__name__}: {e}); "
@@ -114,25 +120,13 @@ def store_entry(path, params: dict, arrays: dict) -> bool:
         True if the entry was written.
     """
     path = Path(path)
-    tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix="." + path.stem + ".", suffix=".tmp",
-                                   dir=path.parent)
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **{_KEY_FIELD: np.array(cache_key(params))}, **arrays)
-        os.replace(tmp, path)
-        tmp = None
+        key = np.array(cache_key(params))
+        atomic_write(path, lambda fh: np.savez(fh, **{_KEY_FIELD: key}, **arrays), mkdir=True)
         return True
     except OSError as e:
         warnings.warn(f"could not write cache file {path}: {e}", CacheWarning, stacklevel=3)
         return False
-    finally:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
 
 
 def cached(name: str, params: dict, fields, compute, *, cache_dir=None, use_cache=True):

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import InvalidArgumentError, InvalidTypeError, ModelError
 from ..models.model import Dtmc, Valuations
 from .scenario import Scenario
 from .tables import D_LC_MAX, V_MAX, V_MIN, ControlTable, Tables
@@ -406,15 +406,16 @@ def _human_control(tables: Tables) -> ControlTable:
 
 def _check_tables(tables) -> None:
     if not isinstance(tables, Tables):
-        raise TypeError(f"tables must be a mcadas.adas.tables.Tables (see load_tables), "
-                        f"got {type(tables).__name__}")
+        raise InvalidTypeError(f"tables must be a mcadas.adas.tables.Tables (see load_tables), "
+                               f"got {type(tables).__name__}")
 
 
 def _check_decimals(lc_decimals):
     if lc_decimals is not None and (isinstance(lc_decimals, bool)
                                     or not isinstance(lc_decimals, (int, np.integer))
                                     or lc_decimals < 0):
-        raise ValueError(f"lc_decimals must be None or a non-negative int, got {lc_decimals!r}")
+        raise InvalidArgumentError(f"lc_decimals must be None or a non-negative int, got "
+                                   f"{lc_decimals!r}", parameter="lc_decimals")
 
 
 def build_human_dtmc(scenario: Scenario, tables: Tables, *, end_absorbing: bool = False,
@@ -463,8 +464,8 @@ def build_human_dtmc(scenario: Scenario, tables: Tables, *, end_absorbing: bool 
 def _human_rules(scenario, tables, *, end_absorbing=False, lc_decimals=2,
                  keep_lc_branches=False) -> _Rules:
     if not isinstance(scenario, Scenario):
-        raise TypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
-                        f"got {type(scenario).__name__}")
+        raise InvalidTypeError(f"scenario must be a mcadas.adas.scenario.Scenario, "
+                               f"got {type(scenario).__name__}")
     _check_tables(tables)
     _check_decimals(lc_decimals)
     return _Rules(driver=scenario.driver, v0=scenario.v0, v1=scenario.v1, x1=scenario.x1,

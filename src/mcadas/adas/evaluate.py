@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_write
 from .figures import DRIVER_LABELS, box_data, plot_boxes, plot_surface
 from .sweep import grid_scenarios, run_sweep, sample_scenarios
 
@@ -40,6 +41,8 @@ class Evaluation:
     seconds: dict = field(default_factory=dict)
     scenarios: dict = field(default_factory=dict)
     summary: str = ""
+    #: the sweep rows by set name (``grid``, ``random``)
+    rows: dict = field(default_factory=dict, repr=False)
 
     def __repr__(self) -> str:
         names = ", ".join(Path(str(f)).name for f in self.files.values())
@@ -51,7 +54,7 @@ class Evaluation:
 def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=None,
              client=None, n_random: int = RANDOM[0], seed: int = 0, T: int = 21,
              grid=GRID, resume: bool = False, figures: bool = True,
-             progress: bool | None = None, liveness=True) -> Evaluation:
+             progress=None, liveness=True) -> Evaluation:
     """Run the default evaluation and write CSVs, figures and ``summary.md`` into ``outdir``.
 
     Parameters
@@ -78,6 +81,9 @@ def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=Non
         zeta(T), true conditional optimum, safest-then-fastest) and its findings in the
         summary (how far zeta(T) is from the optimum, the extra crash risk of the
         conditional-optimal policies).
+    progress : {"auto", "bar", "log", "none"}, bool or None
+        Progress on stderr, one phase per sweep (``grid``, ``random``): a bar on a terminal,
+        plain lines about every 10 s elsewhere (see :mod:`mcadas.progress`).
     """
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -89,10 +95,11 @@ def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=Non
                                        v1=RANDOM[2], x1=RANDOM[3])}
     rows = {}
     t_all = time.perf_counter()
-    for name, scen in sets.items():
+    for k, (name, scen) in enumerate(sets.items(), start=1):
         t0 = time.perf_counter()
         path = out / f"{name}.csv"
-        rows[name] = run_sweep(scen, output=path, **common)
+        rows[name] = run_sweep(scen, output=path, label=f"{name} (phase {k} of {len(sets)})",
+                               **common)
         ev.seconds[name] = time.perf_counter() - t0
         ev.scenarios[name] = len(scen)
         ev.files[name] = path
@@ -126,8 +133,9 @@ def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=Non
     ev.summary = summarize(rows, T=T, seconds=ev.seconds, scenarios=ev.scenarios,
                            tables=tables, human_tables=human_tables, seed=seed,
                            liveness=live_rows)
+    ev.rows = rows
     ev.files["summary"] = out / "summary.md"
-    ev.files["summary"].write_text(ev.summary)
+    atomic_write(ev.files["summary"], ev.summary)
     return ev
 
 

@@ -159,9 +159,12 @@ def _pyplot():
 
 def _save(fig, output, plt):
     if output is not None:
-        Path(output).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(output, dpi=130)
-        plt.close(fig)
+        from .plots import save_figure
+
+        try:
+            save_figure(fig, output, dpi=130, mkdir=True)
+        finally:
+            plt.close(fig)
     return fig
 
 

@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..errors import InvalidArgumentError, InvalidTypeError
 from .tables import (ADAS_GAINS, D_LC_MAX, HUMAN_GAINS, N_V, V_MAX, V_MIN, ControlTable)
 
 #: Version of the simulator semantics; part of every cache key.  Bump on any change that can
@@ -179,24 +180,24 @@ def _as_rows(o_lane, d, vi1, vi2, gains):
     g = np.asarray(gains, dtype=float)
     keys = [np.atleast_1d(np.asarray(a)) for a in (o_lane, d, vi1, vi2)]
     if any(k.ndim != 1 for k in keys):
-        raise ValueError("o_lane, d, vi1, vi2 must be scalars or 1-D arrays")
+        raise InvalidArgumentError("o_lane, d, vi1, vi2 must be scalars or 1-D arrays")
     if g.ndim == 2:     # one gain triple per row: the keys broadcast against it too
         keys.append(np.zeros(g.shape[0]))
     try:
         o_lane, d, vi1, vi2 = np.broadcast_arrays(*keys)[:4]
     except ValueError:
-        raise ValueError(f"row keys and gains do not broadcast: shapes "
-                         f"{[k.shape for k in keys]}") from None
+        raise InvalidArgumentError(f"row keys and gains do not broadcast: shapes "
+                                   f"{[k.shape for k in keys]}") from None
     m = o_lane.shape[0]
     if g.shape == (3,):
         g = np.broadcast_to(g, (m, 3))
     if g.shape != (m, 3):
-        raise ValueError(f"gains must be (k_far, k_near, k_I) or an array of shape ({m}, 3), "
-                         f"got shape {g.shape}")
+        raise InvalidArgumentError(f"gains must be (k_far, k_near, k_I) or an array of shape "
+                                   f"({m}, 3), got shape {g.shape}", parameter="gains")
     if not np.isin(o_lane, (1, 2)).all():
-        raise ValueError("o_lane must be 1 (right -> left) or 2 (left -> right)")
+        raise InvalidArgumentError("o_lane must be 1 (right -> left) or 2 (left -> right)")
     if (np.asarray(vi1) <= 0).any():
-        raise ValueError("vi1 must be positive")
+        raise InvalidArgumentError("vi1 must be positive")
     return (o_lane.astype(np.int64), d.astype(float), vi1.astype(float), vi2.astype(float),
             np.ascontiguousarray(g))
 
@@ -360,9 +361,10 @@ def _make_progress(progress, total, desc):
 
     if isinstance(progress, Progress):
         return progress
-    if progress is None or isinstance(progress, bool):
-        return Progress(total, desc, enabled=progress)
-    raise TypeError("progress must be None, a bool or a mcadas.progress.Progress")
+    if progress is None or isinstance(progress, (bool, str)):
+        return Progress(total, desc, mode=progress, unit="rows")
+    raise InvalidTypeError("progress must be None, a bool, a mode (auto, bar, log, none) or a "
+                           "mcadas.progress.Progress")
 
 
 def simulate_lane_changes(o_lane, d, vi1, vi2, gains=HUMAN_GAINS[0], *, runs: int = 100,
@@ -406,7 +408,7 @@ def simulate_lane_changes(o_lane, d, vi1, vi2, gains=HUMAN_GAINS[0], *, runs: in
     p = params or LaneChangeParams()
     runs = int(runs)
     if runs < 1:
-        raise ValueError("runs must be at least 1")
+        raise InvalidArgumentError("runs must be at least 1")
     o_lane, d, vi1, vi2, g = _as_rows(o_lane, d, vi1, vi2, gains)
     m = o_lane.shape[0]
     n_blocks = -(-m // BLOCK_ROWS)
@@ -473,7 +475,7 @@ def simulate_control_table(gains=HUMAN_GAINS, *, runs: int = 100, seed: int = 0,
     """
     gains = tuple(tuple(float(v) for v in g) for g in gains)
     if not gains or any(len(g) != 3 for g in gains):
-        raise ValueError("gains must be a non-empty list of (k_far, k_near, k_I) triples")
+        raise InvalidArgumentError("gains must be a non-empty list of (k_far, k_near, k_I) triples")
     G = len(gains)
     lane, _, d, v1, v2 = control_table_keys(1)
     shape = (2, G, D_LC_MAX, N_V, N_V)

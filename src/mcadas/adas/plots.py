@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_write
 from ..errors import UserError
 
-__all__ = ["PlotUnavailable", "have_matplotlib", "plot_runs", "LANE_Y", "LANE_WIDTH"]
+__all__ = ["PlotUnavailable", "have_matplotlib", "plot_runs", "save_figure", "LANE_Y", "LANE_WIDTH"]
 
 #: lane centres (m): lane 1 = right, lane 2 = left (SPEC.md section 2.1)
 LANE_Y = {1: 1.85, 2: 5.55}
@@ -33,6 +34,18 @@ def have_matplotlib() -> bool:
     except ImportError:
         return False
     return True
+
+
+def save_figure(fig, path, *, mkdir: bool = False, **kw) -> Path:
+    """Write a matplotlib figure atomically (the format from the suffix: .png, .pdf, .svg ...).
+
+    A failure while drawing leaves no partial image and no temporary file behind.  A missing
+    directory is an error unless ``mkdir``.
+    """
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **kw), mkdir=mkdir)
+    return path
 
 
 def _mpl():
@@ -160,6 +173,5 @@ def plot_runs(panels, scenario, *, path=None, title: str | None = None, dpi: int
                            f"m/s, lead car at x1 = {scenario.x1} m driving {scenario.v1} m/s"),
                  fontsize=11)
     if path is not None:
-        path = Path(path)
-        fig.savefig(path)
+        save_figure(fig, path)
     return fig

@@ -34,8 +34,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,9 +42,10 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import spsolve
 
+from .._atomic import atomic_write
 from .._display import MAX_ITEMS, MAX_ROWS, clip, html_table, pandas_or_error, short_list
 from ..engine import bottom_sccs
-from ..errors import UserError
+from ..errors import InvalidArgumentError, UserError
 from ..models.scheduler import MemoryScheduler, Scheduler
 
 __all__ = ["Policy", "MemoryPolicy", "NO_INTERVENTION", "intervention_kind"]
@@ -94,14 +93,15 @@ class Policy:
                         else self.choices, dtype=np.int64)
         n = self.model.n_states
         if ch.shape != (n,):
-            raise ValueError(f"choices has {ch.size} entries, expected {n}")
+            raise InvalidArgumentError(f"choices has {ch.size} entries, expected {n}")
         counts = np.diff(self.model.group_starts)
         if ((ch < 0) | (ch >= counts)).any():
             s = int(np.flatnonzero((ch < 0) | (ch >= counts))[0])
-            raise ValueError(f"choice {int(ch[s])} at state {s}, which has {int(counts[s])}")
+            raise InvalidArgumentError(f"choice {int(ch[s])} at state {s}, which has "
+                                       f"{int(counts[s])}", parameter="choices")
         vals = np.asarray(self.values, dtype=float)
         if vals.shape != (n,):
-            raise ValueError(f"values has {vals.size} entries, expected {n}")
+            raise InvalidArgumentError(f"values has {vals.size} entries, expected {n}")
         ch.flags.writeable = False
         object.__setattr__(self, "choices", ch)
         object.__setattr__(self, "values", vals)
@@ -297,7 +297,7 @@ class Policy:
             w.writerow([fmt[k](cols[k][i]) for k in keys])
         text = buf.getvalue()
         if path is not None:
-            _write_atomic(Path(path), text)
+            atomic_write(Path(path), text, mkdir=True)
         return text
 
     def to_pandas(self):
@@ -445,7 +445,7 @@ class MemoryPolicy:
             w.writerow([fmt[k](cols[k][i]) for k in keys])
         text = buf.getvalue()
         if path is not None:
-            _write_atomic(Path(path), text)
+            atomic_write(Path(path), text, mkdir=True)
         return text
 
     def __repr__(self) -> str:
@@ -474,16 +474,3 @@ def _fmt_plain(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     return str(v)
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True) if str(path.parent) not in ("", ".") else None
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent) or ".", prefix=f".{path.name}.",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -36,7 +36,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
-from ..errors import UserError
+from ..errors import InvalidArgumentError, InvalidTypeError, UserError
 from ..pctl import ast as A
 from ..pctl.parser import parse_property
 
@@ -78,9 +78,9 @@ def property_text(spec: str, *, system: str = "adas", length: int = 500,
         For an unknown name, a bad ``T``, or a property not defined for ``system``.
     """
     if system not in ("human", "adas"):
-        raise ValueError(f"system must be 'human' or 'adas', got {system!r}")
+        raise InvalidArgumentError(f"system must be 'human' or 'adas', got {system!r}")
     if not isinstance(spec, str):
-        raise TypeError(f"a property must be a string, got {type(spec).__name__}")
+        raise InvalidTypeError(f"a property must be a string, got {type(spec).__name__}")
     m = _NAME_RE.match(spec)
     if not m or not is_named(spec):
         return spec

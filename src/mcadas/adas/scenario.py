@@ -18,7 +18,7 @@ from __future__ import annotations
 import numbers
 from dataclasses import dataclass
 
-from ..errors import UserError
+from ..errors import InvalidArgumentError, UserError
 from .tables import DRIVERS, V_MAX, V_MIN
 
 __all__ = ["Scenario", "ScenarioError", "HUMAN_HORIZON", "ADAS_HORIZON", "DEFAULT_LENGTH"]
@@ -154,7 +154,7 @@ class Scenario:
             :attr:`horizon` if given, else 30 (human) or 35 (adas).
         """
         if system not in ("human", "adas"):
-            raise ValueError(f"system must be 'human' or 'adas', got {system!r}")
+            raise InvalidArgumentError(f"system must be 'human' or 'adas', got {system!r}")
         if self.horizon is not None:
             return self.horizon
         return HUMAN_HORIZON if system == "human" else ADAS_HORIZON

@@ -31,13 +31,13 @@ import math
 import os
 import re
 import sys
-import tempfile
 import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_write
 from .._display import MAX_ROWS, html_table, pandas_or_error
 from ..errors import UserError
 
@@ -426,13 +426,13 @@ def classify_property(text: str):
 _WORKER: dict = {}
 
 
-def _load_tables(spec):
+def _load_tables(spec, progress=False):
     from . import get_tables
     from .tables import Tables
 
     if isinstance(spec, Tables):
         return spec
-    return get_tables(None if spec is None else spec)
+    return get_tables(None if spec is None else spec, progress=progress)
 
 
 def _die_with_parent() -> None:
@@ -593,9 +593,21 @@ def _parse_row(raw: dict) -> dict:
     return r
 
 
-def _read_raw(path: Path) -> tuple[list[dict], bool]:
-    """Rows of an output file and whether a partial trailing line was dropped."""
-    data = path.read_bytes()
+def _read_raw(path: Path, *, role: str = "input") -> tuple[list[dict], bool]:
+    """Rows of a sweep CSV and whether a partial trailing line was dropped.
+
+    ``role`` says what the file is to the user (``"input"``: results to read, ``"output"``:
+    the file a resumed sweep appends to), so the error names it correctly.
+    """
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise SweepError(f"{path}: no such file (expected sweep results written by "
+                         f"mcadas adas sweep -o {path.name})") from None
+    except IsADirectoryError:
+        raise SweepError(f"{path}: is a directory, expected a sweep CSV file") from None
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read ({e.strerror or e})") from None
     partial = bool(data) and not data.endswith(b"\n")
     if partial:
         cut = data.rfind(b"\n")
@@ -607,8 +619,14 @@ def _read_raw(path: Path) -> tuple[list[dict], bool]:
     got = tuple(reader.fieldnames or ())
     need = COLUMNS[:14]
     if got[:len(need)] != need:
-        raise SweepError(f"{path} is not a sweep CSV (header {','.join(got)!r}); "
-                         f"choose another output file")
+        first = ",".join(got)
+        if len(first) > 60:
+            first = first[:57] + "..."
+        if role == "output":
+            raise SweepError(f"{path}: exists and is not a sweep CSV (first line {first!r}); "
+                             f"choose another output file")
+        raise SweepError(f"{path}: not a sweep CSV (first line {first!r}); expected the "
+                         f"results of mcadas adas sweep (header {','.join(COLUMNS[:4])},...)")
     rows = []
     for raw in reader:
         try:
@@ -717,7 +735,7 @@ def _prepare_output(path: Path, resume: bool, overwrite: bool, wanted: dict, exp
                              f"replace it (--resume / --overwrite)")
         _atomic_write(path, _encode([], header=True))
         return done
-    rows, partial = _read_raw(path)
+    rows, partial = _read_raw(path, role="output")
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(_key(r), []).append(r)
@@ -746,29 +764,13 @@ def _prepare_output(path: Path, resume: bool, overwrite: bool, wanted: dict, exp
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)           # mkstemp's 0600 is not what users expect
-        _write_all(fd, data)
-        os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.close(fd)
-        except OSError:
-            pass
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, data, mkdir=True)
 
 
 def run_sweep(scenarios: Iterable, *, systems: Sequence[str] | str = "both", properties=None,
               tables=None, human_tables=None, gamma: float = 0.1, output=None,
               resume: bool = False, overwrite: bool = False, workers: int | None = None,
-              client=None, progress: bool | None = None, as_: str = "rows"):
+              client=None, progress=None, label: str = "sweep", as_: str = "rows"):
     """Run a sweep and return one row per (scenario, system, property).
 
     Parameters
@@ -786,7 +788,7 @@ def run_sweep(scenarios: Iterable, *, systems: Sequence[str] | str = "both", pro
     human_tables : Tables, directory or None
         Tables for the human DTMC when they differ (e.g. ``tables/human_final``).
     gamma : float
-        Probability that the driver ignores a passive suggestion (``Interventions(gamma=...)``).
+        Probability that the driver follows a passive suggestion (``Interventions(gamma=...)``).
     output : path, optional
         CSV file; each finished scenario's rows are appended in one write and fsynced.
     resume : bool
@@ -799,8 +801,11 @@ def run_sweep(scenarios: Iterable, *, systems: Sequence[str] | str = "both", pro
     client : dask.distributed.Client or str, optional
         Run on a Dask cluster instead (a scheduler address such as ``tcp://host:8786`` is
         connected to and closed afterwards).
-    progress : bool, optional
-        Show a progress bar on stderr (default: when stderr is a terminal).
+    progress : {"auto", "bar", "log", "none"}, bool or None
+        Progress on stderr (:mod:`mcadas.progress`): default a bar on a terminal and a plain
+        line about every 10 s elsewhere (logs, CI).
+    label : str
+        The phase named on each progress line (default ``"sweep"``).
     as_ : "rows", "array" or "dataframe"
 
     Returns
@@ -848,8 +853,10 @@ def run_sweep(scenarios: Iterable, *, systems: Sequence[str] | str = "both", pro
             _write_all(fd, _encode(rows))
         bar.update(1)
 
+    if tasks and tables is None:   # simulated tables: their first use is long work too
+        tables = _load_tables(None, progress=progress)
     try:
-        with Progress(len(tasks), "sweep", enabled=progress) as bar:
+        with Progress(len(tasks), label, mode=progress, unit="scenarios") as bar:
             if not tasks:
                 pass
             elif client is not None:

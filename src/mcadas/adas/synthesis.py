@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._display import html_table
-from ..errors import UnsupportedError
+from ..errors import InvalidTypeError, UnsupportedError
 from ..pctl import ast as A
 from ..pctl.parser import parse_property
 from .assist import Interventions, build_adas_mdp
@@ -235,10 +235,11 @@ def _num(v):
 
 def _check_inputs(scenario, tables):
     if not isinstance(scenario, Scenario):
-        raise TypeError(f"scenario must be a mcadas.adas.Scenario, got {type(scenario).__name__}")
+        raise InvalidTypeError(f"scenario must be a mcadas.adas.Scenario, got "
+                               f"{type(scenario).__name__}")
     if not isinstance(tables, Tables):
-        raise TypeError(f"tables must be a mcadas.adas.Tables (see get_tables), "
-                        f"got {type(tables).__name__}")
+        raise InvalidTypeError(f"tables must be a mcadas.adas.Tables (see get_tables), "
+                               f"got {type(tables).__name__}")
 
 
 def verify(scenario: Scenario, tables: Tables, prop: str = "P=? [F crash]", *,
@@ -318,7 +319,7 @@ def synthesize(scenario: Scenario, tables: Tables, prop: str = "Pmin=? [F crash]
     """
     _check_inputs(scenario, tables)
     if human_tables is not None and not isinstance(human_tables, Tables):
-        raise TypeError(f"human_tables must be a Tables, got {type(human_tables).__name__}")
+        raise InvalidTypeError(f"human_tables must be a Tables, got {type(human_tables).__name__}")
     iv = Interventions() if interventions is None else interventions
     text = resolve(prop, system="adas", scenario=scenario)
     node = parse_property(text)

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 from scipy.special import ndtr
 
+from .._atomic import atomic_write_many
+from ..errors import InvalidArgumentError, InvalidTypeError
 from .lanechange import (SIM_VERSION, LaneChangeParams, round_half_away,
                          simulate_control_table)
 from .tables import (ACC_COLUMNS, ADAS_GAINS, CONTROL_COLUMNS, D_LC_MAX, D_MAX, DM_COLUMNS,
@@ -65,7 +67,7 @@ def headway_column(d, v) -> np.ndarray:
     d = np.asarray(d, dtype=np.int64)
     v = np.asarray(v, dtype=np.int64)
     if (v <= 0).any() or (d < 0).any():
-        raise ValueError("headway_column needs d >= 0 and v > 0")
+        raise InvalidArgumentError("headway_column needs d >= 0 and v > 0")
     # round(100 d / v) half up = floor((200 d + v) / (2 v))
     return ((200 * d + v) // (2 * v)) / 100.0
 
@@ -94,9 +96,9 @@ def acc_table(thresholds=ACC_THRESHOLDS, values=ACC_VALUES, *, d_max: int = D_MA
 
     thr = [Fraction(str(t)) for t in thresholds]
     if len(values) != len(thr) + 1:
-        raise ValueError("need len(values) == len(thresholds) + 1")
+        raise InvalidArgumentError("need len(values) == len(thresholds) + 1")
     if any(b <= a for a, b in zip(thr, thr[1:])):
-        raise ValueError("thresholds must be strictly increasing")
+        raise InvalidArgumentError("thresholds must be strictly increasing")
     d, v = _grid(d_max)
     D, V = np.meshgrid(d, v, indexing="ij")
     # h > t  <=>  d * den > num * v  (exact; thresholds as fractions num/den)
@@ -110,11 +112,12 @@ def _profiles(alpha, beta, sigma):
     alpha = np.atleast_1d(np.asarray(alpha, dtype=float))
     beta = np.atleast_1d(np.asarray(beta, dtype=float))
     if alpha.shape != beta.shape or alpha.ndim != 1:
-        raise ValueError("alpha and beta must be sequences of the same length (one per type)")
+        raise InvalidArgumentError("alpha and beta must be sequences of the same length "
+                                   "(one per type)")
     if not (sigma > 0):
-        raise ValueError("sigma must be positive")
+        raise InvalidArgumentError("sigma must be positive")
     if (beta <= 0).any():
-        raise ValueError("beta must be positive")
+        raise InvalidArgumentError("beta must be positive")
     return alpha, beta, float(sigma)
 
 
@@ -164,7 +167,7 @@ def dm_lane2(beta=DM_BETA, *, d_max: int = D_MAX, rounded: bool = True):
     """
     beta = np.atleast_1d(np.asarray(beta, dtype=float))
     if (beta <= 0).any():
-        raise ValueError("beta must be positive")
+        raise InvalidArgumentError("beta must be positive")
     d = np.arange(1, d_max + 1, dtype=float)
     p = np.log1p(beta[:, None] * d[None, :]) / np.log1p(d_max * beta[:, None])
     return round_half_away(p, 2) if rounded else p
@@ -270,7 +273,7 @@ def make_tables(control: ControlTable, *, alpha=DM_ALPHA, beta=DM_BETA, sigma=DM
     Tables
     """
     if not isinstance(control, ControlTable):
-        raise TypeError("control must be a ControlTable")
+        raise InvalidTypeError("control must be a ControlTable")
     return Tables(control, acc_table(acc_thresholds, acc_values), dm_table(alpha, beta, sigma),
                   source=source)
 
@@ -318,12 +321,10 @@ def _fmt(a) -> np.ndarray:
     return out
 
 
-def _write_csv(path, columns, cols):
+def _csv_text(columns, cols) -> str:
     body = np.stack([_fmt(c) for c in cols], axis=1)
     text = ",".join(columns) + "\n" + "".join(",".join(r) + "\n" for r in body.tolist())
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(text, encoding="utf-8", newline="\n")
-    tmp.replace(path)
+    return text
 
 
 def save_tables(tables: Tables, directory) -> Path:
@@ -346,12 +347,11 @@ def save_tables(tables: Tables, directory) -> Path:
         The directory.
     """
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     ct, acc, dm = tables.control, tables.acc, tables.dm
     G = ct.n_gains
     if ct.crash.shape != (2, G, D_LC_MAX, N_V, N_V):
-        raise ValueError(f"control table arrays have shape {ct.crash.shape}, expected "
-                         f"{(2, G, D_LC_MAX, N_V, N_V)}")
+        raise InvalidArgumentError(f"control table arrays have shape {ct.crash.shape}, expected "
+                                   f"{(2, G, D_LC_MAX, N_V, N_V)}")
     # file order: o_lane, vi2, vi1, d, gain (fastest) -> transpose [lane, gain, d, vi1, vi2]
     order = (0, 4, 3, 2, 1)
 
@@ -367,16 +367,17 @@ def save_tables(tables: Tables, directory) -> Path:
     else:
         dx2 = np.where(lane == 1, round_half_away(vi2 * dt - d), vi2 * dt)
     crash = round_half_away(col(ct.crash), 10)   # clean binary noise such as 0.07000000001
-    _write_csv(directory / "control_table.csv", CONTROL_COLUMNS,
-               [lane, d, vi1, vi2, crash, col(ct.dx), col(ct.vf), dx2, dt])
+    files = {"control_table.csv": _csv_text(CONTROL_COLUMNS, [lane, d, vi1, vi2, crash,
+                                                              col(ct.dx), col(ct.vf), dx2, dt])}
 
     if acc.a.shape != (D_MAX, N_V) or dm.lane1.shape != (3, D_MAX, N_V) or \
             dm.lane2.shape != (3, D_MAX):
-        raise ValueError("acc/dm tables must have the published layout (80 gaps, 3 profiles)")
+        raise InvalidArgumentError("acc/dm tables must have the published layout (80 gaps, "
+                                   "3 profiles)")
     D, V = (a.ravel() for a in np.meshgrid(np.arange(1, D_MAX + 1), np.arange(V_MIN, V_MAX + 1),
                                            indexing="ij"))
-    _write_csv(directory / "acc_table.csv", ACC_COLUMNS,
-               [D, V, headway_column(D, V), acc.a.ravel()])
+    files["acc_table.csv"] = _csv_text(ACC_COLUMNS,
+                                       [D, V, headway_column(D, V), acc.a.ravel()])
 
     t1, d1, v1 = (a.ravel() for a in np.meshgrid(np.arange(1, 4), np.arange(1, D_MAX + 1),
                                                  np.arange(V_MIN, V_MAX + 1), indexing="ij"))
@@ -384,8 +385,10 @@ def save_tables(tables: Tables, directory) -> Path:
                                              indexing="ij"))
     p = np.concatenate([dm.lane1.ravel(), dm.lane2.ravel()])
     p = round_half_away(p, 10)
-    _write_csv(directory / "dm_table.csv", DM_COLUMNS,
-               [np.r_[np.ones_like(t1), np.full_like(t2, 2)], np.r_[t1, t2], np.r_[d1, d2],
-                np.r_[v1, np.full_like(d2, -1)], np.r_[headway_column(d1, v1), np.zeros(d2.size)],
-                p, round_half_away(1.0 - p, 10)])
+    files["dm_table.csv"] = _csv_text(DM_COLUMNS, [
+        np.r_[np.ones_like(t1), np.full_like(t2, 2)], np.r_[t1, t2], np.r_[d1, d2],
+        np.r_[v1, np.full_like(d2, -1)], np.r_[headway_column(d1, v1), np.zeros(d2.size)],
+        p, round_half_away(1.0 - p, 10)])
+    # all three files or none (one writer for the package; permissions follow the umask)
+    atomic_write_many([(directory / name, text) for name, text in files.items()], mkdir=True)
     return directory

@@ -11,11 +11,32 @@ import math
 import sys
 from pathlib import Path
 
-from ..errors import UserError
+from .._atomic import atomic_write
+from ..errors import FormatError, UserError
 
 _INTERVENTIONS = ("suggest", "accel", "steer")
 _TABLES_HELP = ("directory with control_table.csv, acc_table.csv, dm_table.csv in the published "
                 "format (default: mcadas's own simulated tables, cached after the first use)")
+#: the one definition of --gamma (SPEC.md 6.1), used by every subcommand that takes it
+GAMMA_HELP = ("probability that the driver follows a passive ADAS suggestion (gamma of the "
+              "paper's suggestions; otherwise the driver decides as without the ADAS; "
+              "default 0.1)")
+_PROGRESS_CHOICES = ("auto", "bar", "log", "none")
+
+
+def add_progress_option(p) -> None:
+    """``--progress {auto,bar,log,none}`` (and the older ``--no-progress``) on a long command."""
+    p.add_argument("--progress", choices=_PROGRESS_CHOICES, default="auto",
+                   help="progress on stderr: auto (default) = a bar on a terminal, a plain "
+                        "line about every 10 s otherwise (logs, CI); bar; log; none")
+    p.add_argument("--no-progress", dest="progress", action="store_const", const="none",
+                   help="same as --progress none")
+
+
+def progress_of(args) -> str:
+    return getattr(args, "progress", None) or getattr(args, "cs_progress", None) or "auto"
+
+
 _PROPERTY_HELP = ("PCTL text or a name: safety, liveness:T (as coded, F x=500 & t<T), "
                   "paper-liveness:T (!crash U (x=500 & t<=T)), completeness")
 
@@ -35,6 +56,11 @@ def register(adas_parser, sub) -> None:
                              help="sampled runs per system for the figure (default 200)")
     adas_parser.add_argument("--seed", dest="cs_seed", type=int, default=0, metavar="S",
                              help="random seed of the sampled runs (default 0)")
+    adas_parser.add_argument("--progress", dest="cs_progress", choices=_PROGRESS_CHOICES,
+                             default="auto",
+                             help="progress of the first-use table simulation on stderr: "
+                                  "auto (default) = a bar on a terminal, a line about every "
+                                  "10 s otherwise; bar; log; none")
     adas_parser.set_defaults(func=cmd_case_study)
 
     # ---- build
@@ -48,14 +74,14 @@ def register(adas_parser, sub) -> None:
     b.add_argument("--assist", nargs="?", const=",".join(_INTERVENTIONS), default=None,
                    metavar="LIST", help="build the ADAS MDP with these interventions "
                    "(comma-separated subset of suggest,accel,steer, or none; default all)")
-    b.add_argument("--gamma", type=float, default=0.1,
-                   help="probability that the driver follows a suggestion (default 0.1)")
+    b.add_argument("--gamma", type=float, default=0.1, help=GAMMA_HELP)
     b.add_argument("-o", "--output", metavar="OUT",
                    help="output file: .npz, .tra or .drn")
     b.add_argument("--prism", metavar="MODEL.pm",
                    help="also (or instead) write the model as a PRISM-language file in the "
                         "original generator's style, one command per table row (PRISM and "
                         "Storm read it; mcadas builds it back to the same model)")
+    add_progress_option(b)
     b.set_defaults(func=cmd_build)
 
     # ---- verify
@@ -67,6 +93,7 @@ def register(adas_parser, sub) -> None:
     v.add_argument("--tables", metavar="DIR", help=_TABLES_HELP)
     v.add_argument("--json", action="store_true", help="print one JSON object")
     _confidence_args(v)
+    add_progress_option(v)
     v.set_defaults(func=cmd_verify)
 
     # ---- synthesize
@@ -79,8 +106,7 @@ def register(adas_parser, sub) -> None:
     s.add_argument("--interventions", default=",".join(_INTERVENTIONS), metavar="LIST",
                    help="comma-separated subset of suggest,accel,steer, or none "
                         "(default: all)")
-    s.add_argument("--gamma", type=float, default=0.1,
-                   help="probability that the driver follows a suggestion (default 0.1)")
+    s.add_argument("--gamma", type=float, default=0.1, help=GAMMA_HELP)
     s.add_argument("--tables", metavar="DIR", help=_TABLES_HELP + "; needs the 3 steering "
                    "gain sets for steer")
     s.add_argument("--human-tables", metavar="DIR",
@@ -89,6 +115,7 @@ def register(adas_parser, sub) -> None:
                    help="write the policy table (one row per reachable decision state)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     _confidence_args(s)
+    add_progress_option(s)
     s.set_defaults(func=cmd_synthesize)
 
     # ---- robustness
@@ -131,6 +158,7 @@ def register(adas_parser, sub) -> None:
                         "Pmin=? [F crash]; e.g. liveness-conditional:20, liveness-safest:20: "
                         "policies with memory)")
     m.add_argument("--json", action="store_true", help="print one JSON object")
+    add_progress_option(m)
     m.set_defaults(func=cmd_simulate)
 
 
@@ -179,12 +207,12 @@ def _scenario(args):
                     horizon=args.horizon)
 
 
-def _tables(directory, *, assist: bool):
+def _tables(directory, *, assist: bool, progress="auto"):
     from ..adas import get_tables
 
     if directory is not None and not Path(directory).is_dir():
         raise UserError(f"{directory}: table directory not found")
-    return get_tables(directory, assist=assist)
+    return get_tables(directory, assist=assist, progress=progress)
 
 
 def _interventions(text: str, gamma: float):
@@ -228,6 +256,8 @@ def _save_plot(plot_runs, panels, scenario, path, **kw) -> None:
         plot_runs(panels, scenario, path=p, **kw)
     except OSError as e:
         raise UserError(f"{path}: cannot write the figure ({e.strerror or e})") from None
+    except FormatError as e:     # the directory does not exist
+        raise UserError(f"{path}: cannot write the figure ({e})") from None
 
 
 # ----------------------------------------------------------------------------- commands
@@ -244,16 +274,16 @@ def cmd_build(args) -> int:
                         f"use .npz, .tra or .drn")
     sc = _scenario(args)
     if args.assist is None:
-        tables = _tables(args.tables, assist=False)
+        tables = _tables(args.tables, assist=False, progress=progress_of(args))
         what = "human DTMC"
     else:
         iv = _interventions(args.assist, args.gamma)
-        tables = _tables(args.tables, assist=iv.steer)
+        tables = _tables(args.tables, assist=iv.steer, progress=progress_of(args))
         what = "ADAS MDP"
     if args.prism is not None:
         from ..adas.prism_writer import adas_prism, human_prism
         text = human_prism(sc, tables) if args.assist is None else adas_prism(sc, tables, iv)
-        _write_text_atomic(Path(args.prism), text)
+        atomic_write(Path(args.prism), text)
         print(f"{what} {sc}: {text.count('->'):,} commands -> {args.prism} (PRISM language; "
               f"tables: {tables.source})")
         if out is None:
@@ -270,27 +300,11 @@ def cmd_build(args) -> int:
     return 0
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    import os
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".",
-                               prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def cmd_verify(args) -> int:
     from ..adas.synthesis import verify
 
     sc = _scenario(args)
-    tables = _tables(args.tables, assist=False)
+    tables = _tables(args.tables, assist=False, progress=progress_of(args))
     if args.confidence is not None:
         return _robust_verify(args, sc, tables)
     r = verify(sc, tables, args.property)
@@ -308,7 +322,7 @@ def cmd_synthesize(args) -> int:
 
     sc = _scenario(args)
     iv = _interventions(args.interventions, args.gamma)
-    tables = _tables(args.tables, assist=iv.steer)
+    tables = _tables(args.tables, assist=iv.steer, progress=progress_of(args))
     human_tables = None if args.human_tables is None else _tables(args.human_tables,
                                                                   assist=False)
     if args.confidence is not None:
@@ -443,12 +457,13 @@ def _simulate(args):
     out = {}
     adas_tables = None
     if args.system in ("adas", "both"):
-        adas_tables = _tables(args.tables, assist=True)
+        adas_tables = _tables(args.tables, assist=True, progress=progress_of(args))
     if args.system in ("human", "both"):
         if args.human_tables is not None:
-            ht = _tables(args.human_tables, assist=False)
+            ht = _tables(args.human_tables, assist=False, progress=progress_of(args))
         else:  # the C1 rows of the ADAS tables, or the human tables alone
-            ht = adas_tables if adas_tables is not None else _tables(args.tables, assist=False)
+            ht = adas_tables if adas_tables is not None else \
+                _tables(args.tables, assist=False, progress=progress_of(args))
         vr = verify(sc, ht)
         out["human"] = (sample_runs(vr.model, args.runs, seed=rng), vr.value, vr.property)
     if adas_tables is not None:
@@ -496,11 +511,14 @@ def cmd_case_study(args) -> int:
     from ..adas.plots import PlotUnavailable, have_matplotlib, plot_runs
     from ..adas.synthesis import case_study_1
 
-    tables = _tables(args.cs_tables, assist=True) if args.cs_tables else None
-    if tables is None:
+    progress = progress_of(args)
+    if args.cs_tables:
+        tables = _tables(args.cs_tables, assist=True)
+    else:
         print("tables: mcadas's own simulated tables (first use simulates the lane-change "
               "table, ~10-20 s, then it is cached); use --tables DIR for the published ones",
               file=sys.stderr)
+        tables = _tables(None, assist=True, progress=progress)
     human_tables = (None if args.cs_human_tables is None
                     else _tables(args.cs_human_tables, assist=False))
     cs = case_study_1(tables, human_tables=human_tables, runs=args.cs_runs, seed=args.cs_seed)

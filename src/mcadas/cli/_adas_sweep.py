@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+from ..errors import UserError
+from ._adas_models import GAMMA_HELP, add_progress_option
 
 
 def _add_run_options(p) -> None:
@@ -18,7 +22,7 @@ def _add_run_options(p) -> None:
                    help="run on an existing Dask cluster, e.g. tcp://scheduler:8786")
     p.add_argument("--resume", action="store_true",
                    help="keep the complete scenarios already in the output, run the rest")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_option(p)
 
 
 def register(adas_parser, sub) -> None:
@@ -49,8 +53,7 @@ def register(adas_parser, sub) -> None:
                    help="a PCTL file (both systems get it) or names: safety, liveness, "
                         "liveness:T, end, default (default: safety, liveness T=16..26, and "
                         "the human P=? [F x=500])")
-    p.add_argument("--gamma", type=float, default=0.1,
-                   help="probability the driver ignores a suggestion (default 0.1)")
+    p.add_argument("--gamma", type=float, default=0.1, help=GAMMA_HELP)
     p.add_argument("-o", "--output", required=True, metavar="CSV")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     _add_run_options(p)
@@ -89,8 +92,22 @@ def register(adas_parser, sub) -> None:
     p.set_defaults(func=_cmd_evaluate)
 
 
-def _progress(args):
-    return False if args.no_progress else None
+def _progress(args) -> str:
+    return args.progress
+
+
+def _report_failures(rows, where: str) -> int:
+    """After the rows are written: the first error, then the count as the last line; 1 if any
+    row failed, else 0."""
+    failed = [r for r in rows if r["error"]]
+    if not failed:
+        return 0
+    first = failed[0]
+    print(f"first error: scenario ({first['driver']},{first['v0']},{first['v1']},"
+          f"{first['x1']}) {first['system']}: {first['error']}", file=sys.stderr)
+    print(f"mcadas: error: {len(failed)} of {len(rows)} rows failed (their error column says "
+          f"why; they are written to {where})", file=sys.stderr)
+    return 1
 
 
 def _cmd_sweep(args) -> int:
@@ -115,17 +132,16 @@ def _cmd_sweep(args) -> int:
                        output=args.output, resume=args.resume, overwrite=args.overwrite,
                        workers=args.workers, client=args.dask, progress=_progress(args))
     n_err = sum(1 for r in rows if r["error"])
-    print(f"{len(scen)} scenarios, {len(rows)} rows ({n_err} with errors) in {args.output}")
-    if n_err:
-        first = next(r for r in rows if r["error"])
-        print(f"first error: scenario ({first['driver']},{first['v0']},{first['v1']},"
-              f"{first['x1']}) {first['system']}: {first['error']}", file=sys.stderr)
-    return 0
+    print(f"{len(scen)} scenarios, {len(rows)} rows ({n_err} with errors) in {args.output}",
+          flush=True)
+    return _report_failures(rows, args.output)
 
 
 def _cmd_plot(args) -> int:
     from ..adas import figures as F
 
+    if Path(args.output).suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise UserError(f"{args.output}: figures are written as .png, .pdf or .svg")
     if args.kind == "surface":
         F.plot_surface(args.results, args.output, x1=args.x1)
     else:
@@ -142,5 +158,6 @@ def _cmd_evaluate(args) -> int:
                   seed=args.seed, T=args.T, resume=args.resume, progress=_progress(args),
                   liveness=not args.no_liveness)
     print(ev.summary)
-    print("wrote " + ", ".join(str(p) for p in ev.files.values()))
-    return 0
+    print("wrote " + ", ".join(str(p) for p in ev.files.values()), flush=True)
+    rows = [r for name in ("grid", "random") for r in ev.rows.get(name, [])]
+    return _report_failures(rows, f"{ev.files['grid']} and {ev.files['random']}")

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UserError
+from ._adas_models import add_progress_option
 
 
 def register(adas_parser, sub) -> None:
@@ -23,6 +24,7 @@ def register(adas_parser, sub) -> None:
                    help="adas: the three steering gain sets C1, C2, C3 (103,200 rows; the C1 "
                         "rows serve the human chain); human: C1 only (34,400 rows)")
     t.add_argument("--no-cache", action="store_true", help="simulate even if cached")
+    add_progress_option(t)
     t.set_defaults(func=cmd_tables)
 
 
@@ -37,7 +39,7 @@ def cmd_tables(args) -> int:
         raise UserError(f"{out}: exists and is not a directory")
     tables = simulated_tables(runs=args.runs, seed=args.seed,
                               gains=ADAS_GAINS if args.gain_sets == "adas" else HUMAN_GAINS,
-                              use_cache=not args.no_cache, progress=None)
+                              use_cache=not args.no_cache, progress=args.progress)
     out.mkdir(parents=True, exist_ok=True)
     save_tables(tables, out)
     c = tables.control

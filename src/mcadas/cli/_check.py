@@ -8,6 +8,7 @@ import re
 import sys
 from pathlib import Path
 
+from .._atomic import atomic_write
 from ..engine.env import METHODS
 from ..errors import NumericalError, UserError
 from ._models import _add_overrides, _load
@@ -92,10 +93,11 @@ def cmd_check(args) -> int:
     model = _load(args.model, args)
     status = 0
     schedulers = []
-    for label, prop, values in items:
+    for i, (label, prop, values) in enumerate(items, start=1):
         try:
-            node = parse_property(prop, source=f"property {label!r}") if isinstance(prop, str) \
-                else prop
+            # a syntax error names the property by number and position and quotes it once
+            where = "property" if len(items) == 1 else f"property {i}"
+            node = parse_property(prop, source=where) if isinstance(prop, str) else prop
             r = api.check(model, node, constants=values if values is not None else consts,
                           env=env, scheduler=bool(args.scheduler) and model.is_mdp,
                           lex_tolerance=args.lex_tolerance)
@@ -106,7 +108,7 @@ def cmd_check(args) -> int:
             if args.json:
                 print(json.dumps({"property": label, "error": str(e)}))
             else:
-                print(f"{label}: error: {e}", file=sys.stderr)
+                print(f"mcadas: error: {_property_error(label, e)}", file=sys.stderr)
             continue
         if args.json:
             print(json.dumps(r.to_json()), flush=True)
@@ -127,7 +129,7 @@ def cmd_check(args) -> int:
         if not model.is_mdp:
             print("note: the model is a DTMC; no scheduler to write", file=sys.stderr)
         else:
-            _write_atomic(Path(args.scheduler), json.dumps(schedulers))
+            atomic_write(Path(args.scheduler), json.dumps(schedulers))
     return status
 
 
@@ -161,15 +163,9 @@ def _multi_schedulers(r, model) -> list:
     return out
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    import os
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def _property_error(label: str, e: Exception) -> str:
+    """One line: the property once, where it went wrong, what was expected."""
+    msg = " ".join(str(e).split())
+    if getattr(e, "column", None) is not None or label in msg:
+        return msg                       # the parser's message already quotes the property
+    return f"property '{label}': {msg}"

@@ -156,7 +156,7 @@ def _eval(node: A.Node, env: _Env) -> np.ndarray:
         return np.asarray(env.nested(node))
     if isinstance(node, A.PathFormula):
         raise PropertyError(f"path formula '{_describe(node)}' is not a state expression")
-    raise TypeError(f"cannot evaluate {type(node).__name__}")
+    raise UnsupportedError(f"cannot evaluate {type(node).__name__} as a state expression")
 
 
 def _binop(node: A.BinOp, env: _Env) -> np.ndarray:

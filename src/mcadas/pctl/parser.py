@@ -18,7 +18,7 @@ from lark import Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, \
     UnexpectedToken, VisitError
 
-from ..errors import PropertyError, PropertySyntaxError, UnsupportedError
+from ..errors import InvalidTypeError, PropertyError, PropertySyntaxError, UnsupportedError
 from . import ast as A
 from .propfile import PropertyFile
 
@@ -511,7 +511,7 @@ def _invalid_error(text: str, inv: _Invalid, where: str) -> PropertyError:
 
 def _run(text: str, start: str, where: str):
     if not isinstance(text, str):
-        raise TypeError(f"property text must be a str, not {type(text).__name__}")
+        raise InvalidTypeError(f"property text must be a str, not {type(text).__name__}")
     try:
         tree = _lark().parse(text, start=start)
     except UnexpectedInput as e:

@@ -110,13 +110,24 @@ def read_npz(path, *, fix_deadlocks: bool = True,
     """
     p = str(path)
     try:
-        z = np.load(path, allow_pickle=False)
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
     except FileNotFoundError:
         raise FormatError("no such file", path=p) from None
-    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as e:
-        raise FormatError(f"not a valid .npz file ({e})", path=p) from None
-    if not hasattr(z, "files"):
+    except IsADirectoryError:
+        raise FormatError("is a directory, expected a file", path=p) from None
+    except OSError as e:
+        raise FormatError(f"cannot read: {e.strerror or e}", path=p) from None
+    # decide by the first bytes, so numpy's own messages (which suggest unpickling) never show
+    if magic.startswith(b"\x93NUMPY"):
         raise FormatError("a single .npy array, expected an mcadas .npz model", path=p)
+    if not magic.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+        raise FormatError("not an .npz file (no zip archive); expected a model written by "
+                          "mcadas (mcadas convert, mcadas adas build, save_model)", path=p)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as e:
+        raise FormatError(f"corrupt .npz file ({_reason(e)})", path=p) from None
     try:
         with z:
             return _from_arrays(z, p, fix_deadlocks, row_tolerance)
@@ -126,9 +137,17 @@ def read_npz(path, *, fix_deadlocks: bool = True,
     except ValueError as e:
         if isinstance(e, FormatError):
             raise
-        raise FormatError(f"unreadable array: {e}", path=p) from None
+        raise FormatError(f"unreadable array: {_reason(e)}", path=p) from None
     except (zipfile.BadZipFile, EOFError, OSError) as e:
-        raise FormatError(f"corrupt .npz file ({e})", path=p) from None
+        raise FormatError(f"corrupt .npz file ({_reason(e)})", path=p) from None
+
+
+def _reason(e: BaseException) -> str:
+    """numpy's error text, except where it suggests loading pickles (mcadas never unpickles)."""
+    text = str(e)
+    if "pickle" in text.lower():
+        return "it holds Python objects (pickled data), which mcadas never loads"
+    return text
 
 
 def _from_arrays(z, p, fix_deadlocks, tol) -> Model:

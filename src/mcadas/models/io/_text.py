@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from ..._atomic import atomic_write, atomic_write_many  # noqa: F401 - the package's one writer
 from ...errors import FormatError
 
 _CHUNK = 1 << 20
@@ -203,42 +201,3 @@ def read_bytes(path) -> bytes:
         raise FormatError("is a directory, expected a file", path=str(path)) from None
     except OSError as e:
         raise FormatError(f"cannot read: {e.strerror}", path=str(path)) from None
-
-
-# ------------------------------------------------------------------------- atomic writes
-def _temp_for(path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    return Path(tmp)
-
-
-def atomic_write_many(items: list[tuple[Path, object]]) -> None:
-    """Write several files atomically-ish: all temporary files first, then rename all.
-
-    ``items`` are ``(path, writer)`` pairs where ``writer(fileobj)`` writes binary content.
-    On any failure during writing, every temporary file is removed and no target changes.
-    """
-    temps: list[tuple[Path, Path]] = []
-    try:
-        for path, writer in items:
-            path = Path(path)
-            if not path.parent.is_dir():
-                raise FormatError("directory does not exist", path=str(path.parent))
-            tmp = _temp_for(path)
-            temps.append((tmp, path))
-            with open(tmp, "wb") as f:
-                writer(f)
-        for tmp, path in temps:
-            os.replace(tmp, path)
-        temps = []
-    finally:
-        for tmp, _ in temps:
-            try:
-                tmp.unlink()
-            except OSError:
-                pass
-
-
-def atomic_write(path, writer) -> None:
-    """Write one file atomically (temporary file in the same directory + ``os.replace``)."""
-    atomic_write_many([(Path(path), writer)])
