@@ -149,7 +149,7 @@ def test_properties_defaults_names_and_files(tmp_path):
 
 def test_reference_property_files_resolve(shared_dir):
     h = resolve_properties(str(REF / "properties" / "human_storm_properties.pctl"))["human"]
-    assert classify_property(h[2]) == ("conditional", 16) and "t = 30" in h[1]
+    assert classify_property(h[2]) == ("conditional-liveness", 16) and "t = 30" in h[1]
     a = resolve_properties(str(REF / "properties" / "adas_v5_evaluation_verification.pctl"),
                            systems=["adas"])["adas"]
     assert [classify_property(p) for p in a] == [classify_property(p)

@@ -60,6 +60,22 @@ ALLOWED = {
 }
 BUILDERS = ["mcadas.adas.tables", "mcadas.adas.driver", "mcadas.adas.assist",
             "mcadas.adas.scenario"]
+#: what the domain may use: the data layer, the public API (the facade, results, errors, the
+#: public packages of the property language and of the formula-free engine, by the names
+#: they export) and the package's small utilities; never a private module of the engine,
+#: the checker or the parser directly
+ADAS_ALLOWED = ("mcadas.adas", "mcadas.models", "mcadas.api", "mcadas.results",
+                "mcadas.errors", "mcadas.progress", "mcadas._atomic", "mcadas.pctl.ast")
+
+
+def _public(package: str) -> set[str]:
+    import importlib
+
+    mod = importlib.import_module(package)
+    return {package} | {f"{package}.{n}" for n in getattr(mod, "__all__", ())}
+
+
+ADAS_ALLOWED_EXACT = _public("mcadas") | _public("mcadas.pctl") | _public("mcadas.engine")
 
 
 def _mcadas_imports(path, module, **kw):
@@ -78,6 +94,10 @@ def test_layering(module, path):
     if not module.startswith(("mcadas.adas", "mcadas.cli")) and module != "mcadas":
         assert not [i for i in imports if i.startswith("mcadas.adas")], \
             f"core module {module} imports the domain"
+    if module.startswith("mcadas.adas"):
+        bad = [i for i in imports if i not in ADAS_ALLOWED_EXACT
+               and not any(i == a or i.startswith(a + ".") for a in ADAS_ALLOWED)]
+        assert not bad, f"domain module {module} imports {bad}: use models and the public API"
     if module in BUILDERS:
         bad = [i for i in imports if not i.startswith(("mcadas.models", "mcadas.errors",
                                                        "mcadas.adas", "mcadas.progress"))]
@@ -190,3 +210,11 @@ def test_no_import_cycles():
     cycles = _cycles(graph)
     assert not cycles, "import cycles (function-local imports count): " + "; ".join(
         " <-> ".join(c) for c in cycles)
+
+
+def test_every_adas_module_is_checked():
+    """The layering test above sees every module of the domain (none is skipped by name)."""
+    names = {m for m, _ in _modules() if m.startswith("mcadas.adas")}
+    expected = {"mcadas.adas." + p.stem for p in (SRC / "adas").glob("*.py")
+                if p.stem != "__init__"} | {"mcadas.adas"}
+    assert names == expected and len(names) > 15

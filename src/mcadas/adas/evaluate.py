@@ -141,13 +141,13 @@ def evaluate(outdir="evaluation", *, tables=None, human_tables=None, workers=Non
 
 def _crash(rows):
     """{(system, driver, v0, v1, x1): crash probability} from safety rows without errors."""
-    from .sweep import classify_property
+    from .properties import classify
 
     out = {}
     for r in rows:
         if r.get("error") or r.get("value") is None:
             continue
-        if classify_property(r["property"]) == ("safety", None):
+        if classify(r["property"]) == ("safety", None):
             out[(r["system"], int(r["driver"]), int(r["v0"]), int(r["v1"]),
                  int(r["x1"]))] = float(r["value"])
     return out

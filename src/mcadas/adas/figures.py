@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep import classify_property, read_results
+from .properties import classify, match
+from .sweepfile import read_results
 
 __all__ = ["DRIVER_LABELS", "surface_data", "liveness_filter", "box_data", "plot_surface",
            "plot_boxes"]
@@ -43,12 +44,22 @@ def _table(rows):
     for r in rows:
         if r.get("error") or r.get("value") is None or isinstance(r["value"], bool):
             continue
-        c = classify_property(r["property"])
+        c = classify(r["property"])
         if c is None:
             continue
         key = (r["system"], int(r["driver"]), int(r["v0"]), int(r["v1"]), int(r["x1"]))
         tab[key][c] = float(r["value"])
     return tab
+
+
+def _road_length(rows, default: int = 500) -> int:
+    """The road length L named by the rows' properties (the most common one)."""
+    counts: dict = defaultdict(int)
+    for r in rows:
+        m = match(r["property"])
+        if m is not None and m.length is not None:
+            counts[m.length] += 1
+    return max(counts, key=counts.get) if counts else default
 
 
 # ----------------------------------------------------------------------------- data
@@ -76,8 +87,8 @@ def surface_data(results, *, x1: int | None = None) -> dict:
 def _liveness(system, vals, T):
     """The liveness quantity of one (system, driver, scenario), or None when undefined."""
     if system == "human":
-        if ("conditional", T) in vals:
-            v = vals[("conditional", T)]
+        if ("conditional-liveness", T) in vals:
+            v = vals[("conditional-liveness", T)]
             return v if math.isfinite(v) else None
         live, end = vals.get(("liveness", T)), vals.get(("end", None))
         if live is None or end is None or end <= 0:
@@ -91,7 +102,7 @@ def _liveness(system, vals, T):
 
 def _first_live(vals) -> int | None:
     """Smallest T with non-zero liveness (``P(F x=500 & t<T) > 0``) in one result set."""
-    ts = [T for (k, T) in vals if k in ("liveness", "conditional") and vals[(k, T)] > 0
+    ts = [T for (k, T) in vals if k in ("liveness", "conditional-liveness") and vals[(k, T)] > 0
           and math.isfinite(vals[(k, T)])]
     return min(ts) if ts else None
 
@@ -193,7 +204,7 @@ def plot_surface(results, output=None, *, x1: int | None = None, drivers=None):
                         "property over a (v0, v1) grid")
     if x1 is None:
         rows = _rows(results)
-        x1s = sorted({int(r["x1"]) for r in rows if classify_property(r["property"])
+        x1s = sorted({int(r["x1"]) for r in rows if classify(r["property"])
                       == ("safety", None) and not r.get("error")})
         x1_shown = x1s[0] if len(x1s) == 1 else None
     else:
@@ -277,7 +288,9 @@ def plot_boxes(results, output=None, *, T: int = 21):
     plt = _pyplot()
     from matplotlib.patches import Patch
 
-    data = box_data(results, T=T)
+    rows = _rows(results)
+    data = box_data(rows, T=T)
+    L = _road_length(rows)
     ds = sorted({d for (_, d) in list(data["safety"]) + list(data["liveness"])})
     if not ds:
         from ..errors import UserError
@@ -296,8 +309,8 @@ def plot_boxes(results, output=None, *, T: int = 21):
                for s in ("human", "adas")]
     fig.legend(handles=handles, loc="upper center", ncol=2, fontsize=11, frameon=False,
                bbox_to_anchor=(0.5, 0.995))
-    fig.text(0.5, 0.01, f"liveness: human P(F x=500 & t<{T}) / P(F x=500);  ADAS ζ({T}) = "
-             f"min(Pmax(F x=500 & t<{T}) / (1 − Pmin(F crash)), 1);  scenarios with "
+    fig.text(0.5, 0.01, f"liveness: human P(F x={L} & t<{T}) / P(F x={L});  ADAS ζ({T}) = "
+             f"min(Pmax(F x={L} & t<{T}) / (1 − Pmin(F crash)), 1);  scenarios with "
              f"m(v0) ≤ {T} ≤ m(v0)+3 (SPEC 7.4)\nn = number of scenarios (human / ADAS)",
              ha="center", fontsize=9, color="0.3")
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.19, top=0.86, wspace=0.22)

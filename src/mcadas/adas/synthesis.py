@@ -36,7 +36,7 @@ import numpy as np
 from .._display import html_table
 from ..errors import InvalidTypeError, UnsupportedError
 from ..pctl import ast as A
-from ..pctl.parser import parse_property
+from ..pctl import parse_property
 from .assist import Interventions, build_adas_mdp
 from .driver import build_human_dtmc
 from .policy import Policy

@@ -1,0 +1,246 @@
+"""The sweep CSV: its columns, writing rows, reading them back (a truncated last line is
+dropped), and preparing an output for a resumed sweep (only complete scenarios are kept).
+
+One row per (scenario, system, property)::
+
+    driver,v0,v1,x1,system,property,value,lower,upper,states,transitions,choices,seconds,error,
+    accuracy,build_seconds
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_write
+from .._display import MAX_ROWS, html_table, pandas_or_error
+from .scenario_sets import SweepError, _key, _scalar
+
+__all__ = ["COLUMNS", "SweepResults", "read_results", "to_array", "to_dataframe"]
+
+#: columns of the sweep CSV, in order
+COLUMNS = ("driver", "v0", "v1", "x1", "system", "property", "value", "lower", "upper",
+           "states", "transitions", "choices", "seconds", "error", "accuracy", "build_seconds")
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else str(v)
+    return str(v)
+
+
+def _encode(rows: Sequence[dict], header: bool = False) -> bytes:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    if header:
+        w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([_fmt(r.get(c)) for c in COLUMNS])
+    return buf.getvalue().encode()
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+    os.fsync(fd)
+
+
+_INT_COLS = ("states", "transitions", "choices")
+_FLOAT_COLS = ("lower", "upper", "seconds", "build_seconds")
+
+
+def _parse_row(raw: dict) -> dict:
+    r = {c: raw.get(c, "") for c in COLUMNS}
+    for c in ("driver", "v0", "v1", "x1"):
+        r[c] = _scalar(r[c])
+    v = r["value"]
+    r["value"] = (None if v == "" else True if v == "true" else False if v == "false"
+                  else float(v))
+    for c in _INT_COLS:
+        r[c] = int(r[c]) if r[c] not in ("", None) else None
+    for c in _FLOAT_COLS:
+        r[c] = float(r[c]) if r[c] not in ("", None) else None
+    r["error"] = r["error"] or ""
+    r["accuracy"] = r["accuracy"] or ""
+    return r
+
+
+def _read_raw(path: Path, *, role: str = "input") -> tuple[list[dict], bool]:
+    """Rows of a sweep CSV and whether a partial trailing line was dropped.
+
+    ``role`` says what the file is to the user (``"input"``: results to read, ``"output"``:
+    the file a resumed sweep appends to), so the error names it correctly.
+    """
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise SweepError(f"{path}: no such file (expected sweep results written by "
+                         f"mcadas adas sweep -o {path.name})") from None
+    except IsADirectoryError:
+        raise SweepError(f"{path}: is a directory, expected a sweep CSV file") from None
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read ({e.strerror or e})") from None
+    partial = bool(data) and not data.endswith(b"\n")
+    if partial:
+        cut = data.rfind(b"\n")
+        data = data[:cut + 1] if cut >= 0 else b""
+    text = data.decode("utf-8", errors="replace")
+    if not text.strip():
+        return [], partial
+    reader = csv.DictReader(io.StringIO(text))
+    got = tuple(reader.fieldnames or ())
+    need = COLUMNS[:14]
+    if got[:len(need)] != need:
+        first = ",".join(got)
+        if len(first) > 60:
+            first = first[:57] + "..."
+        if role == "output":
+            raise SweepError(f"{path}: exists and is not a sweep CSV (first line {first!r}); "
+                             f"choose another output file")
+        raise SweepError(f"{path}: not a sweep CSV (first line {first!r}); expected the "
+                         f"results of mcadas adas sweep (header {','.join(COLUMNS[:4])},...)")
+    rows = []
+    for raw in reader:
+        try:
+            rows.append(_parse_row(raw))
+        except (ValueError, TypeError):
+            partial = True  # a damaged row: treat like a truncated one
+    return rows, partial
+
+
+def read_results(path, *, as_: str = "rows"):
+    """Read a sweep CSV back (a truncated last line is ignored).
+
+    ``as_`` is ``"rows"`` (a :class:`SweepResults`, a list of dicts), ``"array"``
+    (structured numpy array) or ``"dataframe"`` (pandas, if installed).
+    """
+    rows, _ = _read_raw(Path(path))
+    return _convert(rows, as_)
+
+
+def to_array(rows: Sequence[dict]) -> np.ndarray:
+    """The rows as a structured numpy array (missing numbers are NaN / -1)."""
+    dt = [("driver", "i8"), ("v0", "i8"), ("v1", "i8"), ("x1", "i8"), ("system", "U5"),
+          ("property", "U120"), ("value", "f8"), ("lower", "f8"), ("upper", "f8"),
+          ("states", "i8"), ("transitions", "i8"), ("choices", "i8"), ("seconds", "f8"),
+          ("error", "U200"), ("accuracy", "U10"), ("build_seconds", "f8")]
+    out = np.zeros(len(rows), dtype=dt)
+    for i, r in enumerate(rows):
+        for name, kind in dt:
+            v = r.get(name)
+            if kind == "f8":
+                out[name][i] = np.nan if v is None else float(v)
+            elif kind == "i8":
+                out[name][i] = v if isinstance(v, (int, np.integer)) else -1
+            else:
+                out[name][i] = "" if v is None else str(v)
+    return out
+
+
+def to_dataframe(rows: Sequence[dict]):
+    """The rows as a pandas DataFrame (pandas must be installed; it is not a dependency:
+    without it this raises :class:`~mcadas.errors.MissingDependencyError`, an ImportError)."""
+    pd = pandas_or_error("a sweep as a DataFrame (to_pandas(), as_='dataframe')")
+    return pd.DataFrame(list(rows), columns=list(COLUMNS))
+
+
+class SweepResults(list):
+    """The rows of a sweep (a ``list`` of dicts, one per scenario, system and property) with
+    conversions and a short display: :meth:`to_pandas`, :meth:`to_array`, a one-line repr and
+    a bounded HTML table in notebooks."""
+
+    __slots__ = ()
+
+    def to_pandas(self):
+        """The rows as a pandas DataFrame with the CSV's columns (pandas is optional)."""
+        return to_dataframe(self)
+
+    def to_array(self) -> np.ndarray:
+        """The rows as a structured numpy array (see :func:`to_array`)."""
+        return to_array(self)
+
+    @property
+    def failed(self) -> list[dict]:
+        """The rows whose ``error`` column is set."""
+        return [r for r in self if r.get("error")]
+
+    def _counts(self) -> str:
+        scen = len({_key(r) for r in self})
+        return f"{len(self)} rows, {scen} scenario(s), {len(self.failed)} failed"
+
+    def __repr__(self) -> str:
+        return f"SweepResults({self._counts()})"
+
+    def _repr_html_(self) -> str:
+        keys = ["driver", "v0", "v1", "x1", "system", "property", "value", "lower", "upper",
+                "accuracy", "error"]
+        rows = [[r.get(k) if r.get(k) is not None else "" for k in keys]
+                for r in self[:MAX_ROWS]]
+        return html_table(rows, header=keys, total=len(self),
+                          caption=f"Sweep: {self._counts()}")
+
+
+def _convert(rows, as_):
+    if as_ in ("rows", "records", None):
+        return SweepResults(rows)
+    if as_ == "array":
+        return to_array(rows)
+    if as_ in ("dataframe", "pandas"):
+        return to_dataframe(rows)
+    raise SweepError(f"as_ must be 'rows', 'array' or 'dataframe', got {as_!r}")
+
+
+def _prepare_output(path: Path, resume: bool, overwrite: bool, wanted: dict, expected: set):
+    """Existing complete rows by scenario key; rewrites the file when something is dropped."""
+    done: dict[tuple, list[dict]] = {}
+    if not path.exists() or path.stat().st_size == 0:
+        _atomic_write(path, _encode([], header=True))
+        return done
+    if not resume:
+        if not overwrite:
+            raise SweepError(f"{path} exists; use resume to continue it or overwrite to "
+                             f"replace it (--resume / --overwrite)")
+        _atomic_write(path, _encode([], header=True))
+        return done
+    rows, partial = _read_raw(path, role="output")
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(_key(r), []).append(r)
+    keep, dropped = [], partial
+    for k, rs in groups.items():
+        have = {(r["system"], r["property"]) for r in rs}
+        if k in wanted and not expected <= have:
+            dropped = True          # incomplete: its rows go, the scenario runs again
+            continue
+        if k in wanted:
+            # keep one row per (system, property); drop exact repeats if any
+            seen, uniq = set(), []
+            for r in rs:
+                sp = (r["system"], r["property"])
+                if sp in seen:
+                    dropped = True
+                    continue
+                seen.add(sp)
+                uniq.append(r)
+            rs = uniq
+            done[k] = rs
+        keep.extend(rs)
+    if dropped:
+        _atomic_write(path, _encode(keep, header=True))
+    return done
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    atomic_write(path, data, mkdir=True)
