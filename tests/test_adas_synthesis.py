@@ -319,9 +319,9 @@ def test_sample_runs_cyclic_chain_counts():
 
 # ----------------------------------------------------------------------------- simulated tables
 @pytest.fixture(scope="session")
-def simulated_tables(tmp_path_factory):
-    """mcadas's own tables (simulated once per session in a temporary cache, ~10-20 s)."""
-    return get_tables(cache_dir=tmp_path_factory.mktemp("mcadas-cache"))
+def simulated_tables(sim_cache):
+    """mcadas's own tables (simulated once per session in the shared temporary cache)."""
+    return get_tables(cache_dir=sim_cache)
 
 
 def test_simulated_tables_headline(simulated_tables):

@@ -39,12 +39,6 @@ def adas_dir(shared_dir):
     return shared_dir / TABLES / "adas_v5"
 
 
-@pytest.fixture(scope="session")
-def sim_cache(tmp_path_factory):
-    """One temporary cache of mcadas's simulated tables for the session (first use ~10-20 s)."""
-    return tmp_path_factory.mktemp("mcadas-cli-cache")
-
-
 # ----------------------------------------------------------------------------- verify
 def test_verify_json_headline(capsys, human_dir):
     rc, out, err = run(capsys, "adas", "verify", "--tables", human_dir, "--json")

@@ -311,7 +311,9 @@ def plot_boxes(results, output=None, *, T: int = 21):
                bbox_to_anchor=(0.5, 0.995))
     fig.text(0.5, 0.01, f"liveness: human P(F x={L} & t<{T}) / P(F x={L});  ADAS ζ({T}) = "
              f"min(Pmax(F x={L} & t<{T}) / (1 − Pmin(F crash)), 1);  scenarios with "
-             f"m(v0) ≤ {T} ≤ m(v0)+3 (SPEC 7.4)\nn = number of scenarios (human / ADAS)",
+             f"m(v0) ≤ {T} ≤ m(v0)+3, as in the paper's Fig. 5(b), (c)\n"
+             f"n = number of scenarios (human / ADAS); all values are exact model-checking "
+             f"results, one per scenario and driver type",
              ha="center", fontsize=9, color="0.3")
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.19, top=0.86, wspace=0.22)
     return _save(fig, output, plt)

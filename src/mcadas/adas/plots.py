@@ -22,6 +22,8 @@ LANE_Y = {1: 1.85, 2: 5.55}
 LANE_WIDTH = 3.7
 CAR_LENGTH, CAR_WIDTH = 4.5, 1.8
 _EGO, _LEAD, _CRASH = "#1f77b4", "#7f7f7f", "#d62728"
+#: height of a drawn car and its offset from the lane centre (ego up, lead car down)
+_BAND, _BAND_OFFSET = 1.15, 0.72
 
 
 class PlotUnavailable(UserError, ImportError):
@@ -76,6 +78,19 @@ def _keyframes(traj: dict) -> dict[str, np.ndarray]:
             "crash_in_lane_change": in_lc}
 
 
+def _spread(x, min_gap: float) -> list[int]:
+    """Indices of ``x`` (increasing positions) to label so that no two labels are closer than
+    ``min_gap``; the last position is always labelled (it is where the run ends)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return []
+    keep = [x.size - 1]
+    for j in range(x.size - 2, -1, -1):          # from the end backwards
+        if x[keep[-1]] - x[j] >= min_gap:
+            keep.append(j)
+    return keep[::-1]
+
+
 def plot_runs(panels, scenario, *, path=None, title: str | None = None, dpi: int = 120):
     """Draw runs on a two-lane road, one panel per run: both cars at every model time step.
 
@@ -97,8 +112,10 @@ def plot_runs(panels, scenario, *, path=None, title: str | None = None, dpi: int
 
     Notes
     -----
-    Older positions are faded; the last one of each car is opaque and labelled with its time.
-    A crash is marked with a red star.  Lane changes appear as slanted segments: the model
+    Older positions are faded.  The ego car is drawn in the upper half of its lane with its
+    times above, the lead car in the lower half of the right lane with its times (at the same
+    instants) below, so neither hides the other; labels closer than their width are thinned.
+    A crash is marked with a red star (and the star is in the legend only if a run crashed).  Lane changes appear as slanted segments: the model
     jumps from the start to the end of a manoeuvre (4-6 s).
     """
     Figure, FigureCanvasAgg, Rectangle, Line2D, Patch = _mpl()
@@ -114,6 +131,7 @@ def plot_runs(panels, scenario, *, path=None, title: str | None = None, dpi: int
     x_hi = max(max(int(f["x"].max()), int(scenario.lead_position(f["t"].max())))
                for f in frames)
     x_hi = min(max(x_hi, 50) + 15, L + 60)
+    any_crash = False
     for ax, (caption, _), f in zip(axes, panels, frames):
         # road
         ax.axhspan(0, 2 * LANE_WIDTH, color="#eeeeee", zorder=0)
@@ -126,34 +144,51 @@ def plot_runs(panels, scenario, *, path=None, title: str | None = None, dpi: int
                     fontsize=8, va="bottom", ha="right")
         n = f["t"].size
         alpha = np.linspace(0.15, 1.0, n) if n > 1 else np.ones(1)
-        # lead car, same time points
+        # the lead car drives in the lower half of the right lane, the ego car in the upper
+        # half of its lane, so the lead car's positions never hide the ego car's later ones
         lead_t = np.arange(int(f["t"].max()) + 1)
         lead_x = scenario.lead_position(lead_t)
         la = np.linspace(0.15, 1.0, lead_t.size) if lead_t.size > 1 else np.ones(1)
+        lead_y = LANE_Y[1] - _BAND_OFFSET
         for xi, a in zip(lead_x, la):
-            ax.add_patch(Rectangle((xi - CAR_LENGTH, LANE_Y[1] - CAR_WIDTH / 2), CAR_LENGTH,
-                                   CAR_WIDTH, color=_LEAD, alpha=float(a), lw=0, zorder=2))
+            ax.add_patch(Rectangle((xi - CAR_LENGTH, lead_y - _BAND / 2), CAR_LENGTH, _BAND,
+                                   color=_LEAD, alpha=float(a), lw=0, zorder=2))
         # ego car: path and rectangles
-        ys = np.array([LANE_Y[int(l_)] for l_ in f["lane"]])
+        ys = np.array([LANE_Y[int(l_)] + _BAND_OFFSET for l_ in f["lane"]])
         ax.plot(f["x"], ys, color=_EGO, lw=1, alpha=0.6, zorder=3)
         for xi, yi, a in zip(f["x"], ys, alpha):
-            ax.add_patch(Rectangle((xi - CAR_LENGTH, yi - CAR_WIDTH / 2), CAR_LENGTH,
-                                   CAR_WIDTH, color=_EGO, alpha=float(a), lw=0, zorder=4))
-        # time labels on the ego car (thinned to avoid clutter)
-        step = max(1, int(np.ceil(n / 14)))
-        for j in range(0, n, step):
-            ax.text(f["x"][j] - CAR_LENGTH / 2, ys[j] + CAR_WIDTH / 2 + 0.15,
+            ax.add_patch(Rectangle((xi - CAR_LENGTH, yi - _BAND / 2), CAR_LENGTH, _BAND,
+                                   color=_EGO, alpha=float(a), lw=0, zorder=4))
+        # time labels: ego above its boxes, lead car below its boxes, at the same times, and
+        # never two labels closer than a label's width (the last one is always kept)
+        min_gap = (x_hi + 10) / 45.0
+        for j in _spread(f["x"] - CAR_LENGTH / 2, min_gap):
+            ax.text(f["x"][j] - CAR_LENGTH / 2, ys[j] + _BAND / 2 + 0.12,
                     f"{int(f['t'][j])}", fontsize=6.5, ha="center", va="bottom", color=_EGO)
+        ego_times = {int(t) for t in f["t"]}
+        shown = np.array([t for t in lead_t if t in ego_times], dtype=int)
+        for j in _spread(scenario.lead_position(shown) - CAR_LENGTH / 2, min_gap):
+            t = int(shown[j])
+            ax.text(float(scenario.lead_position(t)) - CAR_LENGTH / 2,
+                    lead_y - _BAND / 2 - 0.12, f"{t}", fontsize=6.5, ha="center", va="top",
+                    color="#555555")
         crashed = bool(f["crashed"][-1])
         if crashed:
+            any_crash = True
             ax.plot([f["x"][-1]], [ys[-1]], marker="*", ms=16, color=_CRASH, mec="k",
                     mew=0.6, zorder=6, ls="none")
             how = "during the lane change" if f["crash_in_lane_change"] else "behind the lead car"
-            ax.annotate(f"crash {how} (started at t = {int(f['t'][-1])} s, x = "
-                        f"{int(f['x'][-1])} m)" if f["crash_in_lane_change"] else
-                        f"crash {how} at t = {int(f['t'][-1])} s, x = {int(f['x'][-1])} m",
-                        (f["x"][-1], ys[-1]), xytext=(8, -16), textcoords="offset points",
-                        color=_CRASH, fontsize=9, fontweight="bold")
+            text = (f"crash {how} (started at t = {int(f['t'][-1])} s, x = {int(f['x'][-1])} m)"
+                    if f["crash_in_lane_change"] else
+                    f"crash {how} at t = {int(f['t'][-1])} s, x = {int(f['x'][-1])} m")
+            # beside the star, clear of it: the text starts a star's width to the right and
+            # sits in the empty lane above (or below, when the crash is in the left lane)
+            up = int(f["lane"][-1]) == 1
+            ax.annotate(text, (f["x"][-1], ys[-1]), xytext=(16, 22 if up else -22),
+                        textcoords="offset points", ha="left", va="bottom" if up else "top",
+                        color=_CRASH, fontsize=9, fontweight="bold", zorder=7,
+                        arrowprops={"arrowstyle": "-", "color": _CRASH, "lw": 0.8,
+                                    "shrinkA": 0, "shrinkB": 7})
         outcome = ("crashed" if crashed else
                    (f"reached x = {L} m" if int(f["x"].max()) >= L else
                     f"stopped at t = {int(f['t'][-1])} s"))
@@ -162,13 +197,15 @@ def plot_runs(panels, scenario, *, path=None, title: str | None = None, dpi: int
         ax.set_yticks([LANE_Y[1], LANE_Y[2]], ["right lane", "left lane"])
         ax.set_ylabel("lane", fontsize=9)
     axes[-1].set_xlim(-10, x_hi)
-    axes[-1].set_xlabel("longitudinal position x (m); small numbers: time t (s) of the ego "
-                        "car's positions")
+    axes[-1].set_xlabel("longitudinal position x (m); small numbers: time t (s) of each "
+                        "position (ego car above, lead car below)")
     handles = [Patch(color=_EGO, label="ego car (older positions faded)"),
-               Patch(color=_LEAD, label=f"lead car ({scenario.v1} m/s, right lane)"),
-               Line2D([], [], marker="*", color=_CRASH, mec="k", ls="none", ms=12,
-                      label="crash")]
-    fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=9, frameon=False)
+               Patch(color=_LEAD, label=f"lead car ({scenario.v1} m/s, right lane)")]
+    if any_crash:
+        handles.append(Line2D([], [], marker="*", color=_CRASH, mec="k", ls="none", ms=12,
+                              label="crash"))
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=9,
+               frameon=False)
     fig.suptitle(title or (f"Example runs, {scenario.driver_name} driver, v0 = {scenario.v0} "
                            f"m/s, lead car at x1 = {scenario.x1} m driving {scenario.v1} m/s"),
                  fontsize=11)

@@ -400,14 +400,20 @@ class CaseStudy:
         from .simulate import pick_run
 
         out = []
-        for name, runs, crashed in (("Human driver alone", self.human_runs, True),
-                                    ("Human + ADAS (optimal Pmin policy)", self.adas_runs,
-                                     False)):
+        for name, runs, crashed, exact, what in (
+                ("Human driver alone", self.human_runs, True, self.human_value, "P(F crash)"),
+                ("Human + ADAS (optimal policy)", self.adas_runs, False, self.adas_value,
+                 "Pmin(F crash)")):
             i = pick_run(runs, crashed=crashed)
-            rate = float(runs.crashed.mean())
-            out.append((f"{name} ({rate:.0%} of {runs.n_runs} sampled runs crash; "
-                        f"run {i + 1} shown)", runs.trajectory(i)))
+            out.append((f"{name}: exact {what} = {exact:.3f}; sampled: {_sampled(runs)}; "
+                        f"run {i + 1} shown", runs.trajectory(i)))
         return out
+
+
+def _sampled(runs) -> str:
+    """``"55% ± 4% of 200 runs crashed"``: a sampled rate with its standard error."""
+    st = runs.stats()
+    return f"{st.crash_rate:.0%} ± {st.crash_se:.0%} of {runs.n_runs} runs crashed"
 
 
 def case_study_1(tables: Tables | None = None, *, human_tables: Tables | None = None,

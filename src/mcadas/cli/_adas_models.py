@@ -477,6 +477,12 @@ def _simulate(args):
 _SYSTEM_NAMES = {"human": "human alone", "adas": "human + ADAS"}
 
 
+def _caption_name(system: str) -> str:
+    """"Human alone", "Human + ADAS" (only the first letter raised; ADAS stays ADAS)."""
+    name = _SYSTEM_NAMES[system]
+    return name[:1].upper() + name[1:]
+
+
 def cmd_simulate(args) -> int:
     from ..adas.plots import plot_runs
 
@@ -497,8 +503,10 @@ def cmd_simulate(args) -> int:
                   f"(model {prop}: {value:.6g}); reached x = {sc.length} m: {st.end_rate:.1%}, "
                   f"mean time to x = {sc.length} m: {t}")
     if args.plot:
-        panels = [(f"{_SYSTEM_NAMES[k].capitalize()} (run 1 of {runs.n_runs})",
-                   runs.trajectory(0)) for k, (runs, _, _) in res.items()]
+        what = {"human": "P(F crash)", "adas": "Pmin(F crash)"}
+        panels = [(f"{_caption_name(k)}: exact {what[k]} = {value:.3f}; sampled: "
+                   f"{runs.stats().crash_rate:.0%} of {runs.n_runs} runs crashed; run 1 shown",
+                   runs.trajectory(0)) for k, (runs, value, _) in res.items()]
         _save_plot(plot_runs, panels, sc, args.plot)
         if not args.json:
             print(f"figure written to {args.plot}")
