@@ -130,3 +130,18 @@ def test_figures_read_rows_of_any_road_length():
     # human: 0.3 / 0.5; ADAS: min(0.6 / (1 - 0.2), 1)
     assert bd["liveness"][("human", 2)] == [pytest.approx(0.6)]
     assert bd["liveness"][("adas", 2)] == [pytest.approx(0.75)]
+
+
+def test_cli_sweep_length(tmp_path, capsys):
+    from mcadas.adas.sweep import read_results
+    from mcadas.adas.tablegen import save_tables
+    from mcadas.cli import main
+
+    tdir = save_tables(constant_tables(gains=3, crash=0.2, dx=150, vf=30, dt=6, acc=0,
+                                       p1=0.5, p2=0.5), tmp_path / "t")
+    assert main(["adas", "sweep", "--driver", "2", "--v0", "30", "--v1", "20", "--x1", "40",
+                 "--system", "adas", "--properties", "liveness:12,end", "--length", "400",
+                 "--tables", str(tdir), "--workers", "1", "-o", str(tmp_path / "r.csv")]) == 0
+    rows = read_results(tmp_path / "r.csv")
+    assert [r["property"] for r in rows] == ["Pmax=? [F x = 400 & t < 12]", "Pmax=? [F x = 400]"]
+    assert all(not r["error"] for r in rows)

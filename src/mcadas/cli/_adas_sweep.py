@@ -54,6 +54,9 @@ def register(adas_parser, sub) -> None:
                         "liveness:T, end, default (default: safety, liveness T=16..26, and "
                         "the human P=? [F x=500])")
     p.add_argument("--gamma", type=float, default=0.1, help=GAMMA_HELP)
+    p.add_argument("--length", type=int, default=500, metavar="M",
+                   help="road length of every scenario, m (default 500); the named "
+                        "properties (x=L) follow it")
     p.add_argument("-o", "--output", required=True, metavar="CSV")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     _add_run_options(p)
@@ -130,7 +133,8 @@ def _cmd_sweep(args) -> int:
     rows = S.run_sweep(scen, systems=args.system, properties=args.properties,
                        tables=args.tables, human_tables=args.human_tables, gamma=args.gamma,
                        output=args.output, resume=args.resume, overwrite=args.overwrite,
-                       workers=args.workers, client=args.dask, progress=_progress(args))
+                       workers=args.workers, client=args.dask, progress=_progress(args),
+                       length=args.length)
     n_err = sum(1 for r in rows if r["error"])
     print(f"{len(scen)} scenarios, {len(rows)} rows ({n_err} with errors) in {args.output}",
           flush=True)
