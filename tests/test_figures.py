@@ -11,7 +11,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.text import Annotation, Text  # noqa: E402
 
 from mcadas.adas import Scenario  # noqa: E402
-from mcadas.adas.plots import _CRASH, _EGO, _LEAD, plot_runs  # noqa: E402
+from mcadas.adas.plots import _EGO, _LEAD, plot_runs  # noqa: E402
 
 SC = Scenario("average", 25, 15, 50)
 
