@@ -46,7 +46,7 @@ ALLOWED = {
     "mcadas.engine": {"mcadas.engine", "mcadas.models", "mcadas.errors"},
     "mcadas.pctl": {"mcadas.pctl", "mcadas.engine", "mcadas.models", "mcadas.errors",
                     "mcadas.results"},
-    "mcadas.results": {"mcadas.results", "mcadas._display"},
+    "mcadas.results": {"mcadas.results", "mcadas._display", "mcadas._atomic", "mcadas.errors"},
     "mcadas._display": {"mcadas.errors"},
     # assertions for users' test suites: the facade and the language, never the domain
     "mcadas.testing": {"mcadas.testing", "mcadas.api", "mcadas.pctl", "mcadas.results",
@@ -65,7 +65,8 @@ BUILDERS = ["mcadas.adas.tables", "mcadas.adas.driver", "mcadas.adas.assist",
 #: they export) and the package's small utilities; never a private module of the engine,
 #: the checker or the parser directly
 ADAS_ALLOWED = ("mcadas.adas", "mcadas.models", "mcadas.api", "mcadas.results",
-                "mcadas.errors", "mcadas.progress", "mcadas._atomic", "mcadas.pctl.ast")
+                "mcadas.errors", "mcadas.progress", "mcadas._atomic", "mcadas._display",
+                "mcadas.pctl.ast")
 
 
 def _public(package: str) -> set[str]:

@@ -189,7 +189,8 @@ WRITERS = {"mkstemp", "NamedTemporaryFile", "replace", "rename", "write_text", "
 
 def test_no_module_but_the_atomic_writer_writes_files_its_own_way():
     """os.replace/rename, mkstemp, Path.write_text/write_bytes and savefig appear only in
-    mcadas/_atomic.py (and the figure helper that hands savefig to it)."""
+    mcadas/_atomic.py (and the two figure helpers that hand savefig to it:
+    adas.plots.save_figure and results.plot_pareto)."""
     offenders = []
     for path in sorted(SRC.rglob("*.py")):
         rel = path.relative_to(SRC).as_posix()
@@ -200,7 +201,7 @@ def test_no_module_but_the_atomic_writer_writes_files_its_own_way():
                 if node.attr == "replace" and not (isinstance(node.value, ast.Name)
                                                    and node.value.id == "os"):
                     continue          # str.replace / dataclasses.replace
-                if node.attr == "savefig" and rel == "adas/plots.py":
-                    continue          # save_figure: savefig into atomic_write's file object
+                if node.attr == "savefig" and rel in ("adas/plots.py", "results.py"):
+                    continue          # savefig into atomic_write's file object
                 offenders.append(f"{rel}:{node.lineno} .{node.attr}")
     assert not offenders, offenders

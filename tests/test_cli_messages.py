@@ -188,8 +188,20 @@ def test_sweep_without_failures_exits_0(capsys, tmp_path):
 # ----------------------------------------------------------------------------- error tree
 BUILTINS = {"ValueError", "TypeError", "KeyError", "IndexError", "RuntimeError",
             "LookupError", "AttributeError", "Exception"}
-#: modules whose raises other engineers own in this round (engine split, AST checks, results)
-OWNED_ELSEWHERE = ("engine/", "pctl/ast.py", "results.py")
+#: modules whose raises other engineers own in this round (engine split, AST checks)
+OWNED_ELSEWHERE = ("engine/", "pctl/ast.py")
+
+
+def _raises_outside_protocol_methods(tree):
+    """Raise nodes, except inside dunder methods (``__getitem__`` must raise KeyError,
+    ``__bool__``/``__float__`` TypeError: Python's protocols want the builtins)."""
+    skip = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef) and node.name.startswith("__") \
+                and node.name.endswith("__") and node.name != "__init__" \
+                and node.name != "__post_init__":
+            skip |= {id(n) for n in ast.walk(node)}
+    return [n for n in ast.walk(tree) if isinstance(n, ast.Raise) and id(n) not in skip]
 
 
 def test_no_bare_builtin_raises_outside_the_error_tree():
@@ -198,8 +210,8 @@ def test_no_bare_builtin_raises_outside_the_error_tree():
         rel = path.relative_to(SRC).as_posix()
         if rel.startswith(OWNED_ELSEWHERE):
             continue
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call):
+        for node in _raises_outside_protocol_methods(ast.parse(path.read_text("utf-8"))):
+            if isinstance(node.exc, ast.Call):
                 f = node.exc.func
                 if isinstance(f, ast.Name) and f.id in BUILTINS:
                     offenders.append(f"{rel}:{node.lineno} {f.id}")

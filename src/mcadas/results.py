@@ -163,7 +163,10 @@ def plot_pareto(result, path=None, *, ax=None, labels=None, title=None, dpi: int
         raise ImportError("plotting needs matplotlib (pip install 'mcadas[plot]')") from None
     P = np.asarray(result.pareto if hasattr(result, "pareto") else result)
     if P.ndim != 2 or P.shape[1] != 2:
-        raise ValueError("plot_pareto draws fronts of exactly two objectives")
+        from .errors import InvalidArgumentError
+
+        raise InvalidArgumentError("plot_pareto draws fronts of exactly two objectives",
+                                   parameter="result")
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(5.5, 4.2))
@@ -185,7 +188,14 @@ def plot_pareto(result, path=None, *, ax=None, labels=None, title=None, dpi: int
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     if path is not None:
-        (fig or ax.figure).savefig(path, dpi=dpi, bbox_inches="tight")
+        from pathlib import Path
+
+        from ._atomic import atomic_write   # the package's one writer (umask, no partial file)
+
+        fmt = Path(path).suffix.lstrip(".").lower() or "png"
+        figure = fig or ax.figure
+        atomic_write(path, lambda fh: figure.savefig(fh, format=fmt, dpi=dpi,
+                                                     bbox_inches="tight"))
         if fig is not None:
             plt.close(fig)
     return ax

@@ -237,7 +237,7 @@ class TradeOff:
                ) -> RandomizedPolicy:
         """The policy of a vertex of the front (deterministic), or of the optimum under the
         trade-off's bound query (randomised; e.g. ``R<=bound [C]`` for the lane study)."""
-        from ..engine.multiobjective import mixture_to_randomized
+        from ..engine import mixture_to_randomized
 
         wm, work = self._work_model()
         if (vertex is None) == (bound is None):
@@ -260,7 +260,7 @@ class TradeOff:
         rz = mixture_to_randomized(work2, r.scheduler)
         if rz is None:  # pragma: no cover - ADAS models are acyclic
             raise UserError(f"{q}: the optimum needs a mixture that is not memoryless")
-        from ..engine.multiobjective import evaluate_objectives
+        from ..engine import evaluate_objectives
         point = evaluate_objectives(work2, rz)
         wm2 = TradeOff(self.kind, self.scenario, self.model, q, r, self.names)._work_model()[0]
         return RandomizedPolicy(wm2, rz.probs, point, tuple(o.name for o in work2.objectives),
@@ -281,7 +281,9 @@ class TradeOff:
                     label="conditional y/(1-x)")
         ax.legend(fontsize=8)
         if path is not None:
-            ax.figure.savefig(path, dpi=120, bbox_inches="tight")
+            from .plots import save_figure
+
+            save_figure(ax.figure, path, dpi=120, bbox_inches="tight")
         return ax
 
     def to_json(self) -> dict:

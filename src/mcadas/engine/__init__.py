@@ -16,6 +16,7 @@ from .dispatch import METHOD_TABLE, MethodSpec, solve_system
 from .env import DEFAULT_ENV, METHODS, SolverEnv
 from .graph import bottom_sccs
 from .longrun import long_run_rewards, steady_state_probabilities
+from .multiobjective import evaluate_objectives, mixture_to_randomized
 from .probabilities import (bounded_until_probabilities, next_probabilities,
                             reachability_probabilities, reachability_probabilities_many,
                             until_probabilities)
@@ -37,4 +38,4 @@ __all__ = ["DEFAULT_ENV", "METHODS", "METHOD_TABLE", "MethodSpec", "NumericResul
            "RobustBellman", "robust_bounded_until_probabilities", "robust_cumulative_rewards",
            "robust_next_probabilities", "robust_reachability_probabilities",
            "robust_reachability_rewards", "robust_until_probabilities",
-           "worst_case_resolution"]
+           "worst_case_resolution", "evaluate_objectives", "mixture_to_randomized"]
