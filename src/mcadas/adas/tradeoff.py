@@ -172,8 +172,9 @@ class RandomizedPolicy:
             w.writerow(row)
         text = buf.getvalue()
         if path is not None:
-            from .policy import _write_atomic
-            _write_atomic(Path(path), text)
+            from .._atomic import atomic_write
+
+            atomic_write(Path(path), text, mkdir=True)
         return text
 
     def sample_runs(self, n_runs: int = 1000, *, seed=None):
@@ -314,8 +315,9 @@ class TradeOff:
             w.writerow(row)
         text = buf.getvalue()
         if path is not None:
-            from .policy import _write_atomic
-            _write_atomic(Path(path), text)
+            from .._atomic import atomic_write
+
+            atomic_write(Path(path), text, mkdir=True)
         return text
 
 
