@@ -42,7 +42,7 @@ from pathlib import Path as _FsPath
 import numpy as np
 
 from .. import api
-from ..errors import UnsupportedError
+from ..errors import InvalidTypeError, UnsupportedError
 from ..pctl import ast as A
 from ..pctl.expr import evaluate_constant
 from ..pctl.parser import parse_property
@@ -188,8 +188,9 @@ def assert_property(model, prop, *, constants: dict | None = None, witness: bool
     if not (isinstance(sub, (A.ProbOp, A.RewardOp, A.SteadyOp)) and sub.bound is not None):
         r = api.check(m, sub, constants=constants, **options)
         if not r.is_boolean:
-            raise TypeError(f"assert_property needs a property that is true or false, such as "
-                            f"P<=0.25 [F crash]; {text!r} is a query: use assert_value")
+            raise InvalidTypeError(f"assert_property needs a property that is true or false, "
+                                   f"such as P<=0.25 [F crash]; {text!r} is a query: use "
+                                   f"assert_value")
         if bool(r.value):
             return r
         raise PropertyAssertionError(
@@ -398,8 +399,9 @@ def assert_value(model, prop, expected, *, abs: float | None = None, rel: float 
                                f"filter(...): its bounds are per state ({text!r})")
     r = api.check(m, sub, constants=constants, **options)
     if r.is_boolean or not isinstance(r.value, (int, float, tuple)):
-        raise TypeError(f"assert_value needs a numeric query such as Pmin=? [F crash]; "
-                        f"{text!r} is not one (use assert_property for a bounded property)")
+        raise InvalidTypeError(f"assert_value needs a numeric query such as Pmin=? [F crash]; "
+                               f"{text!r} is not one (use assert_property for a bounded "
+                               f"property)")
     expected = float(expected)
     lo, up = r.value_lower, r.value_upper
     if rel is None and abs is not None:
