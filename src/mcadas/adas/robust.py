@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import UserError
 from ..models.interval import IntervalDtmc, IntervalMdp
 from ..pctl import ast as A
-from ..pctl.parser import parse_property
+from ..pctl import parse_property
 from .assist import Interventions, _adas_rules
 from .driver import ADAS_VARIABLES, HUMAN_VARIABLES, _explore, _human_rules, _labels, \
     _valuations
@@ -201,7 +201,7 @@ class RobustVerifyResult:
 
 
 def _weakest(*results):
-    from ..engine.env import weakest
+    from ..engine import weakest
     return weakest(*(r.accuracy if hasattr(r, "accuracy") else r.result.accuracy
                      for r in results))
 
@@ -352,7 +352,7 @@ def robustness_curve(scenario: Scenario, *, runs=(100, 400, 1600), confidence: f
     from ..progress import Progress
 
     out = []
-    bar = Progress(len(runs), "robustness (tables, checks)", enabled=progress)
+    bar = Progress(len(runs), "robustness (tables, checks)", mode=progress)
     for n in runs:
         gains = ADAS_GAINS if "adas" in systems else HUMAN_GAINS
         tables = simulated_tables(runs=int(n), seed=seed, gains=gains,
@@ -416,5 +416,7 @@ def plot_robustness(rows, scenario, *, path=None, confidence=None, dpi: int = 12
     ax.legend(fontsize=8)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=dpi)
+        from .plots import save_figure
+
+        save_figure(fig, path, dpi=dpi)
     return fig
