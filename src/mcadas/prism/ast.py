@@ -172,7 +172,10 @@ class Program:
         for c in self.constants:
             if c.name == name:
                 return c
-        raise KeyError(name)
+        from ..errors import UnknownNameError
+
+        raise UnknownNameError(f"no constant {name!r} in the model", name=name,
+                               known=[c.name for c in self.constants])
 
     @property
     def undefined_constants(self) -> list[str]:

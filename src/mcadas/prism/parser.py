@@ -17,7 +17,7 @@ import lark
 from lark import Token, v_args
 from lark.exceptions import UnexpectedInput, VisitError
 
-from ..errors import PrismSyntaxError, UnsupportedError
+from ..errors import InvalidTypeError, PrismSyntaxError, UnsupportedError
 from ..pctl import ast as A
 from ..pctl.parser import _Build as _ExprBuild
 from ..pctl.parser import _Invalid, _expected_text, _line_of
@@ -245,7 +245,7 @@ def parse_prism(text: str, *, source: str = "model") -> P.Program:
     ('mdp', ['counter'], ['inc', 'stay'])
     """
     if not isinstance(text, str):
-        raise TypeError(f"PRISM text must be a str, not {type(text).__name__}")
+        raise InvalidTypeError(f"PRISM text must be a str, not {type(text).__name__}")
     with _no_gc():
         return _parse(text, source)
 
