@@ -71,7 +71,9 @@ def _name_unnamed_rewards(path: Path) -> None:
     names = lines[i + 1]
     if names.strip() == "" and names != "":
         lines[i + 1] = "__unnamed__"
-        path.write_text("\n".join(lines))
+        from ._atomic import atomic_write
+
+        atomic_write(path, "\n".join(lines))
 
 
 def to_stormpy(model):
