@@ -51,7 +51,7 @@ ALLOWED = {
     # assertions for users' test suites: the facade and the language, never the domain
     "mcadas.testing": {"mcadas.testing", "mcadas.api", "mcadas.pctl", "mcadas.results",
                        "mcadas.models", "mcadas.errors"},
-    "mcadas.interop": {"mcadas.interop", "mcadas.models", "mcadas.errors"},
+    "mcadas.interop": {"mcadas.interop", "mcadas.models", "mcadas.errors", "mcadas._atomic"},
     "mcadas.prism": {"mcadas.prism", "mcadas.pctl", "mcadas.models", "mcadas.errors",
                      "mcadas.progress"},
     "mcadas.errors": set(),
