@@ -36,9 +36,9 @@ def commands_and_snippets():
                     cmds.append(("write", here.group(1), "\n".join(lines[i + 1:end]) + "\n"))
                     i = end + 1
                     continue
-                line = lines[i].split("  #")[0].strip()
-                if line:
-                    cmds.append(line)
+                words = shlex.split(lines[i], comments=True)   # '# ...' is a comment
+                if words:
+                    cmds.append(shlex.join(words))
                 i += 1
         elif lang == "python":
             snippets.append(code)
