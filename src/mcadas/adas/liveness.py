@@ -181,8 +181,6 @@ def summary_lines(rows, T: int) -> list[str]:
 def write_csv(rows, path) -> None:
     """The rows as CSV (columns :data:`FIELDS`), written atomically."""
     import io
-    import os
-    import tempfile
     from pathlib import Path
 
     buf = io.StringIO()
@@ -190,16 +188,9 @@ def write_csv(rows, path) -> None:
     w.writeheader()
     for r in rows:
         w.writerow({k: (f"{r[k]:.10g}" if isinstance(r[k], float) else r[k]) for k in FIELDS})
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(buf.getvalue())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    from .._atomic import atomic_write
+
+    atomic_write(Path(path), buf.getvalue())
 
 
 def plot_liveness_boxes(rows, output=None, *, Ts=None):

@@ -147,7 +147,10 @@ class MemoryScheduler:
         m = self.modes.index(mode) if isinstance(mode, str) else int(mode)
         hit = np.flatnonzero((self.state == state) & (self.mode == m))
         if not hit.size:
-            raise KeyError(f"state {state} is not reached in mode {self.modes[m]!r}")
+            from ..errors import InvalidArgumentError
+
+            raise InvalidArgumentError(f"state {state} is not reached in mode "
+                                       f"{self.modes[m]!r}", parameter="state")
         return int(self.choices[hit[0]])
 
     def memoryless_choices(self, n_states: int, fallback=None) -> np.ndarray:
