@@ -78,7 +78,7 @@ def test_readme_commands_run_as_written(tmp_path, sim_cache, monkeypatch, capsys
         assert rc == 0, f"{cmd!r} exited {rc}: {err.strip()}"
         made |= {p.name for p in work.iterdir()}
     assert {"human.tra", "adas.npz", "sched.json", "policy.csv", "results.csv"} <= made
-    if "pareto.png" in " ".join(cmds):
+    if any("pareto.png" in c for c in cmds if isinstance(c, str)):
         assert "pareto.png" in made
     ns: dict = {}
     exec(compile(snippets[0], "README.md", "exec"), ns)
