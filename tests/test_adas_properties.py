@@ -62,8 +62,15 @@ def test_expand_lists_ranges_and_default():
     human = expand("default", system="human", length=400)
     assert human[0] == "P=? [F crash]" and human[-1] == "P=? [F x=400]" and len(human) == 13
     assert [classify(t) for t in human[1:-1]] == [("liveness", t) for t in range(16, 27)]
-    with pytest.raises(UnsupportedError, match="human DTMC only|not defined for the ADAS"):
-        expand("conditional-liveness:16", system="adas")
+    # defined on the MDP too (the true conditional optimum); liveness-safest is lexicographic
+    assert expand("conditional-liveness:16", system="adas", length=400) == [
+        "Pmax=? [F (x=400 & t<16) || F x=400]"]
+    assert expand("liveness-safest", system="adas") == [
+        "multilex(Pmin=? [F crash], Pmax=? [F x=500 & t<21])"]
+    assert expand("liveness-safest", system="human") == ["P=? [F x=500 & t<21]"]
+    with pytest.raises(UnsupportedError, match="not defined for the ADAS MDP"):
+        P.VOCABULARY["completeness"].__class__("x", human="P=? [F x={L}]", adas=None).text(
+            "adas")
     with pytest.raises(UserError, match="unknown named property 'speed'"):
         expand("safety,speed:3", system="adas")
     with pytest.raises(UserError, match="takes no ':T'"):

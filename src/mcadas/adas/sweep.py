@@ -150,7 +150,7 @@ def _inline(spec: str, consts: dict) -> list[str]:
         nodes = [p.node for p in pf.properties]
     except UserError:
         nodes = []
-    queries = (A.ProbOp, A.RewardOp, A.SteadyOp, A.Filter, A.MultiLex)
+    queries = (A.ProbOp, A.RewardOp, A.SteadyOp, A.Filter, A.Multi)
     if not nodes or not all(isinstance(n, queries) for n in nodes):
         # a bare word parses as a label, not as a query
         raise SweepError(f"--properties {spec!r}: not a file, not PCTL and not a list of names "
