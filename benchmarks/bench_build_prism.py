@@ -52,13 +52,15 @@ _CHILD = r"""
 import json, resource, sys, time, warnings
 warnings.simplefilter("ignore")
 tool, path, consts = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
-t0 = time.perf_counter()
 if tool == "mcadas":
     from mcadas.prism import load_prism
+else:
+    import stormpy
+t0 = time.perf_counter()      # module imports excluded for both; mcadas's grammar is included
+if tool == "mcadas":
     m = load_prism(path, consts)
     out = {"states": m.n_states, "choices": m.n_choices, "transitions": m.n_transitions}
 else:
-    import stormpy
     prog = stormpy.parse_prism_program(path)
     if consts:
         spec = ",".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}"

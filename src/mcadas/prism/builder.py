@@ -893,6 +893,7 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
             states.extend(frontier)
         bar.update(base, n_states)
     bar.close()
+    del known                     # the lookup structure is not needed any more
     packed = states.rows()
     n = packed.shape[0]
     cols_all = _Cols(packed, prog.var)
@@ -937,7 +938,9 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
         vals = Valuations(tuple(v.name for v in prog.vars),
                           {v.name: cols_all[v.name] for v in prog.vars})
     col = np.concatenate(cols_l)
+    cols_l.clear()                # peak memory: drop each per-level list once joined
     prob = np.concatenate(probs_l)
+    probs_l.clear()
     if info.n_overlapping:
         msg = (f"{prog.source}: {info.n_overlapping} states have several enabled commands; "
                f"as in PRISM, they are chosen uniformly at random")
@@ -950,6 +953,7 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
         warnings.warn(msg, PrismWarning, stacklevel=3)
     init_ids = np.arange(init.shape[0])
     row = np.concatenate(rows_l)
+    rows_l.clear()
     if prog.interval:
         from ..models.interval import IntervalDtmc, IntervalMdp
         if is_dtmc:
