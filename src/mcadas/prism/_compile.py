@@ -143,6 +143,17 @@ class Compiler:
                     hit = self._c(self.formulas[name])
                 finally:
                     self._expanding.pop()
+                if not hit.is_const:
+                    # a formula is evaluated once per batch of states, however many guards
+                    # and updates use it (the batch's column dict keeps the value)
+                    f, key = hit.fn, "\0" + name
+
+                    def cached(c, _f=f, _k=key):
+                        v = c.get(_k)
+                        if v is None:
+                            v = c[_k] = _f(c)
+                        return v
+                    hit = CExpr(hit.kind, cached, vars=hit.vars)
                 self._formula_cache[name] = hit
             return hit
         known = list(self.variables) + list(self.constants) + list(self.formulas)

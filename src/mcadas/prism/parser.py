@@ -394,7 +394,7 @@ def _subst(n, mp):
             nv = tuple(_subst(x, mp) if isinstance(x, A.Node) else x for x in v)
         else:
             nv = v
-        changed |= nv is not v and nv != v
+        changed |= nv is not v
         kw[name] = nv
     return t(**kw) if changed else n
 
