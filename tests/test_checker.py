@@ -11,7 +11,8 @@ import scipy.sparse as sp
 import mcadas
 from mcadas import Dtmc, ModelBuilder, RewardModel
 from mcadas.cli import main
-from mcadas.errors import PropertySyntaxError, UnknownNameError, UnsupportedError
+from mcadas.errors import (PropertyError, PropertySyntaxError, UnknownNameError,
+                           UnsupportedError)
 
 METHODS = ["auto", "interval", "policy", "topological"]
 
@@ -112,6 +113,52 @@ def test_t24_several_initial_states_range_and_forall():
     assert mcadas.check(m, 'filter(count, P>=0.5 [F "g"])').value == 2  # states 1 and 2
     assert mcadas.check(m, 'filter(exists, P>=0.5 [F "g"], "init")').value is True
     assert mcadas.check(m, 'filter(argmax, P=? [F "g"], "init")').value == [1]
+
+
+def test_filter_value_carries_the_bounds_of_the_filtered_value():
+    # 0 -> {1 (0.4), 3 (0.6)}; 1 <-> 2 and 3 <-> 4 alternate for ever; reward 2 in state 0,
+    # 5 in state 1 (PRISM's dtmc_rewards_bsccs.pm, reward "b").  Total reward: infinite from
+    # 0, 1, 2 (state 1 is visited infinitely often), 0 from 3 and 4 (no reward ever).
+    P = sp.csr_matrix(np.array([[0, .4, 0, .6, 0], [0, 0, 1, 0, 0], [0, 1, 0, 0, 0],
+                                [0, 0, 0, 0, 1], [0, 0, 0, 1, 0.]]))
+    s = np.arange(5)
+    m = Dtmc(P, initial_states=[0],
+             rewards={"b": RewardModel(state=np.array([2., 5., 0., 0., 0.]))},
+             labels={"s3": s == 3, "low": s >= 3, "all": s >= 0})
+    assert mcadas.check(m, 'R{"b"}=? [C]').value == np.inf
+    r = mcadas.check(m, 'filter(state, R{"b"}=? [C], "s3")')
+    assert (r.value, r.value_lower, r.value_upper) == (0.0, 0.0, 0.0)
+    assert (r.to_json()["lower"], r.to_json()["upper"]) == (0.0, 0.0)
+    for op, want in (("min", 0.0), ("max", 0.0), ("avg", 0.0), ("sum", 0.0), ("first", 0.0)):
+        r = mcadas.check(m, f'filter({op}, R{{"b"}}=? [C], "low")')
+        assert (r.value, r.value_lower, r.value_upper) == (want, want, want), op
+    r = mcadas.check(m, 'filter(max, R{"b"}=? [C], "all")')
+    assert (r.value, r.value_lower, r.value_upper) == (np.inf, np.inf, np.inf)
+    # a filter value without scalar bounds reports none (not the initial state's)
+    for prop in ('filter(count, P>=0.5 [F "s3"])', 'filter(range, R{"b"}=? [C], "low")',
+                 'filter(argmin, R{"b"}=? [C])'):
+        r = mcadas.check(m, prop)
+        assert (r.value_lower, r.value_upper) == (None, None), prop
+    # bounded (iterative) results: the filter of the per-state bounds brackets the value
+    r = mcadas.check(m, 'filter(avg, P=? [F "s3"], "all")', method="interval")
+    exact = (0.6 + 0 + 0 + 1 + 1) / 5     # P[F s3] per state: 0.6, 0, 0, 1, 1
+    assert r.value_lower <= exact <= r.value_upper
+    assert r.value_lower == pytest.approx(r.lower.mean()) and \
+        r.value_upper == pytest.approx(r.upper.mean())
+    [rm] = mcadas.check_many(m, ['filter(state, R{"b"}=? [C], "s3")'])
+    assert (rm.value_lower, rm.value_upper) == (0.0, 0.0)
+
+
+def test_empty_step_windows_are_refused():
+    # no step k satisfies k < 0 or 1 <= k <= 0: PRISM refuses these bounds, so does mcadas
+    # (F would never hold, G always; almost certainly a mistake in the property)
+    m = die()
+    for prop in ('P=? [F<0 "six"]', 'P=? [F[1,0] "six"]', 'P=? [G<0 "six"]',
+                 'P=? [G[3,2] "six"]', 'P=? [true U<0 "six"]'):
+        with pytest.raises(PropertyError, match="admits no step"):
+            mcadas.check(m, prop)
+    assert mcadas.check(m, 'P=? [F<=0 "six"]').value == 0.0    # {0}: not empty
+    assert mcadas.check(m, 'P=? [G[2,2] true]').value == 1.0
 
 
 def test_t21_dtmc_conditional():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import collections
+import re
 import time
 from pathlib import Path
 
@@ -517,6 +519,95 @@ QVBS_FILES = _shared_files(QVBS, ["*.props", "*.prctl", "*.pctl"])
 # reward-bounded path formulas F^{rew{...}<=b} (Modest/QVBS syntax) are not supported
 QVBS_EXPECTED_FAILURES = {"eajs.props": "reward-bounded", "firewire.false.props": "reward-bounded"}
 
+# Why a property of PRISM's own regression files is refused: mcadas checks PCTL, so LTL path
+# formulas (X X a, G F a, temporal operators under & | ! =>), CTL's A[...]/E[...], co-safe LTL
+# reward formulas R[...] (PRISM: R[phi U psi], and R[s>=0] -- a state formula read as LTL), a
+# state formula as P's path formula (PRISM's LTL: P=? [true]), PRISM-games' coalition
+# operators <<...>> / [[...]] and fairness(...) are refused with these errors.
+REFUSALS = {
+    "LTL": (UnsupportedError, r"LTL-style path formula .* is not supported \(mcadas checks PCTL"),
+    "CTL": (UnsupportedError, r"the CTL path quantifier [AE] \[\.\.\.\] is not supported"),
+    "cosafe-R": (UnsupportedError, r"R\[\.\.\.\] supports F phi, C<=k, C, I=k and S, not"),
+    "R[state]": (PropertySyntaxError,
+                 r"R\[\.\.\.\] needs a reward path formula .* got the state formula"),
+    "P[state]": (PropertySyntaxError,
+                 r"P\[\.\.\.\] needs a path formula .* got the state formula 'true'"),
+    "coalition": (PropertySyntaxError,
+                  r"unexpected '[\[<]' \(expected a state formula\) in '(\[\[|<<)"),
+    "fairness": (PropertySyntaxError, r"unexpected '\(' .* in 'fairness\("),
+}
+# Files that do not parse as a whole, read property by property (one per line): how many
+# properties parse, and how many are refused for which reason.  Pinned: supporting more (or a
+# new kind of refusal) changes a number here.
+_V = "prismmodelchecker+prism/prism-tests/functionality/verify/"
+REFUSED_PER_FILE = {
+    _V + "dtmcs/ltl/jaeger.prism.props": (0, {"LTL": 3}),
+    _V + "dtmcs/ltl/lec15dtmc.pm.props": (0, {"LTL": 8}),
+    _V + "dtmcs/ltl/lec17dtmc.pm.nonprob.props": (0, {"CTL": 35, "LTL": 34}),
+    _V + "dtmcs/ltl/lec17dtmc.pm.props": (0, {"LTL": 6}),
+    _V + "dtmcs/rewards/cosafe/robot.pm.cosafe.props": (2, {"LTL": 8, "cosafe-R": 1}),
+    _V + "dtmcs/rewards/dtmc_rewards.pm.cosafety.props": (8, {"LTL": 59, "R[state]": 10,
+                                                              "cosafe-R": 4}),
+    _V + "idtmcs/dtmc_pctl.prism.cosafe.props": (0, {"LTL": 4}),
+    _V + "idtmcs/robot-ltl.prism.props": (0, {"LTL": 6}),
+    _V + "imdps/robot-ltl.prism.props": (0, {"LTL": 6}),
+    _V + "imdps/robot.prism.cosafe.props": (0, {"LTL": 4}),
+    _V + "mdps/coalition/robotmode.nm.props": (7, {"LTL": 7, "coalition": 56}),
+    _V + "mdps/ltl/Bai98-ex9.4.12-p239.nm.nofair.props": (0, {"LTL": 2}),
+    _V + "mdps/ltl/Bai98-remark9.4.13-p240.nm.nofair.props": (0, {"LTL": 2}),
+    _V + "mdps/ltl/jaeger.prism.props": (0, {"LTL": 3}),
+    _V + "mdps/ltl/lec15mdp.nm.props": (0, {"LTL": 6}),
+    _V + "mdps/ltl/lec18mdp.nm.props": (0, {"LTL": 2}),
+    _V + "mdps/ltl/robot.nm.props": (0, {"LTL": 2}),
+    _V + "mdps/ltl/running-ltl.nm.props": (0, {"LTL": 1}),
+    _V + "mdps/ltl/running-ltl2.nm.props": (0, {"LTL": 1}),
+    _V + "mdps/ltl/simple_ltl.nm.props": (2, {"LTL": 3}),
+    _V + "mdps/ltl-fair/Bai98-ex9.4.12-p239.nm.fair.props": (0, {"LTL": 2}),
+    _V + "mdps/ltl-fair/Bai98-remark9.4.13-p240.nm.fair.props": (0, {"LTL": 2}),
+    _V + "mdps/multi-general/bug1.nm.props": (0, {"P[state]": 3}),
+    _V + "mdps/multi-general/simple11.nm.props": (1, {"LTL": 3}),
+    _V + "mdps/multi-general/simple11.pctl": (1, {"LTL": 4}),
+    _V + "mdps/multi-general/simple4.nm.props": (2, {"LTL": 6}),
+    _V + "mdps/multi-general/simple4.pctl": (0, {"LTL": 9}),
+    _V + "mdps/multi-general/simple5.nm.props": (0, {"LTL": 4}),
+    _V + "mdps/multi-general/simple5.pctl": (0, {"LTL": 4}),
+    _V + "mdps/multi-general/simple6.nm.props": (0, {"LTL": 4}),
+    _V + "mdps/multi-general/simple6.pctl": (0, {"LTL": 4}),
+    _V + "mdps/multi-general/simple7.nm.props": (0, {"LTL": 4}),
+    _V + "mdps/multi-general/simple7.pctl": (0, {"LTL": 7, "fairness": 1}),
+    _V + "mdps/multi-general/simple9.nm.props": (0, {"LTL": 5}),
+    _V + "mdps/multi-pareto/simple11.nm.props": (4, {"LTL": 1}),
+    _V + "mdps/multi-pareto/simple11.pctl": (1, {"LTL": 4}),
+    _V + "mdps/multi-pareto/simple4.nm.props": (0, {"LTL": 5}),
+    _V + "mdps/multi-pareto/simple4.pctl": (0, {"LTL": 9}),
+    _V + "mdps/multi-pareto/simple9.nm.props": (0, {"LTL": 1}),
+    _V + "mdps/rewards/cosafe/nav.nm.props": (1, {"cosafe-R": 2}),
+    _V + "mdps/rewards/cosafe/robot.nm.cosafe.props": (2, {"LTL": 9, "cosafe-R": 1}),
+    _V + "mdps/rewards/mdp_rewards.nm.cosafety.props": (4, {"LTL": 9, "R[state]": 5,
+                                                            "cosafe-R": 2}),
+}
+
+
+def _definitions_and_properties(text):
+    """A property file's one-line const/label/formula definitions and its other lines (one
+    property each, comments and a trailing ';' dropped) with their line numbers."""
+    defs, props = [], []
+    for i, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("//")[0].strip()
+        if not line:
+            continue
+        if line.startswith(("const ", "label ", "formula ")):
+            defs.append(line if line.endswith(";") else line + ";")
+        else:
+            props.append((i, line.rstrip(";").strip()))
+    return "\n".join(defs), props
+
+
+def _refusal(e: Exception) -> str | None:
+    kinds = [k for k, (cls, rx) in REFUSALS.items()
+             if type(e) is cls and re.search(rx, str(e))]
+    return kinds[0] if len(kinds) == 1 else None
+
 
 @pytest.mark.parametrize("path", QVBS_FILES, ids=lambda p: p.name)
 def test_benchmark_property_files(path):
@@ -525,9 +616,39 @@ def test_benchmark_property_files(path):
         with pytest.raises(PropertyError, match=QVBS_EXPECTED_FAILURES[path.name]):
             parse_properties(text, source=path.name)
         return
-    pf = parse_properties(text, source=path.name)
-    for prop in pf:
-        assert parse_property(str(prop.node)) == prop.node
+    key = path.relative_to(QVBS).as_posix()
+    if key not in REFUSED_PER_FILE:
+        pf = parse_properties(text, source=path.name)
+        for prop in pf:
+            assert parse_property(str(prop.node)) == prop.node
+        return
+    # the whole file is refused for one of the documented reasons ...
+    with pytest.raises((UnsupportedError, PropertyError)) as info:
+        parse_properties(text, source=path.name)
+    assert _refusal(info.value) is not None, f"{key}: refused for another reason: {info.value}"
+    # ... and, property by property, exactly the pinned ones are; the others round-trip
+    defs, props = _definitions_and_properties(text)
+    parsed, refused = 0, collections.Counter()
+    for line, prop_text in props:
+        try:
+            pf = parse_properties(defs + "\n" + prop_text, source=f"{path.name}:{line}")
+        except (UnsupportedError, PropertyError) as e:
+            kind = _refusal(e)
+            assert kind is not None, f"{key}:{line}: {prop_text!r} refused for another " \
+                                     f"reason: {e}"
+            refused[kind] += 1
+            continue
+        assert len(pf) == 1, f"{key}:{line}: {prop_text!r} read as {len(pf)} properties"
+        assert parse_property(str(pf[0].node)) == pf[0].node
+        parsed += 1
+    assert (parsed, dict(refused)) == REFUSED_PER_FILE[key]
+
+
+def test_pinned_refusals_name_existing_files():
+    if not (QVBS / _V).is_dir():
+        pytest.skip(f"PRISM regression tests not found at {QVBS / _V}")
+    missing = [k for k in REFUSED_PER_FILE if not (QVBS / k).is_file()]
+    assert not missing, missing
 
 
 def test_node_types_cover_the_ast_module():

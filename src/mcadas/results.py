@@ -44,6 +44,11 @@ class CheckResult:
     multi
         The full :class:`~mcadas.engine.multiobjective.MultiResult` of a ``multi(...)``
         query (work model, halfspaces ...).
+    value_bounds
+        ``filter(...)`` properties: the guaranteed ``(lower, upper)`` bounds of the filter's
+        value (``(None, None)`` for a filter value without scalar bounds: count, argmin,
+        range, print ...), which :attr:`value_lower`/:attr:`value_upper` report instead of
+        the bounds at the initial states.
     """
 
     property: str
@@ -64,6 +69,7 @@ class CheckResult:
     error: float | None = None
     schedulers: tuple = ()
     multi: object | None = None
+    value_bounds: tuple | None = None
 
     @property
     def is_boolean(self) -> bool:
@@ -72,10 +78,15 @@ class CheckResult:
     @property
     def value_lower(self):
         """Guaranteed lower bound of :attr:`value` (numeric queries)."""
+        if self.value_bounds is not None:
+            return self.value_bounds[0]
         return self._at_init(self.lower, min)
 
     @property
     def value_upper(self):
+        """Guaranteed upper bound of :attr:`value` (numeric queries)."""
+        if self.value_bounds is not None:
+            return self.value_bounds[1]
         return self._at_init(self.upper, max)
 
     def _at_init(self, arr, pick):

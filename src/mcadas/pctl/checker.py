@@ -97,7 +97,8 @@ class Checker:
             value=value, lower=None if is_bool else per_state.lower,
             upper=None if is_bool else per_state.upper, accuracy=acc, method=method,
             iterations=iters, time_s=time.perf_counter() - t0, states=model.n_states,
-            initial_states=init, scheduler=sched, notes=notes)
+            initial_states=init, scheduler=sched, notes=notes,
+            value_bounds=self.value_bounds(node, per_state))
 
     def check_many(self, nodes, texts=None, *, errors: str = "raise"):
         """Check several properties; plain reachability queries ``P=? [F phi]`` with the same
@@ -185,6 +186,22 @@ class Checker:
         return evaluate_constant(node, self.constants)
 
     # -------------------------------------------------------------- filters
+    #: filter operators monotone in every state's value: the filter of the per-state lower
+    #: (upper) bounds bounds the filter's value
+    _MONOTONE_FILTERS = ("min", "max", "sum", "avg", "first", "state")
+
+    def value_bounds(self, node: A.Expr, result) -> tuple | None:
+        """Guaranteed bounds of a ``filter(...)`` property's value from the per-state
+        bounds of ``result`` (``(None, None)`` if the filter's value has no scalar bounds);
+        None for any other property (its value is read at the initial states)."""
+        if not isinstance(node, A.Filter):
+            return None
+        if (node.op not in self._MONOTONE_FILTERS or result.lower is None
+                or result.upper is None or np.asarray(result.values).dtype == np.bool_):
+            return (None, None)
+        return (self._filter(node, np.asarray(result.lower, dtype=float)),
+                self._filter(node, np.asarray(result.upper, dtype=float)))
+
     def _filter(self, node: A.Filter, values: np.ndarray):
         states = (np.ones(self.model.n_states, bool) if node.states is None
                   else self._mask(node.states))

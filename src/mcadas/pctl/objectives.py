@@ -27,14 +27,19 @@ def step_window(bound: A.StepBound | None, checker):
         lo += 1
     if hi is not None and bound.upper_strict:
         if hi == 0:
-            return (0, -1)  # <0: empty window, nothing can hold
+            raise _empty(bound)
         hi -= 1
     lo = lo or 0
     if hi is None:
         return (lo, None)
     if hi < lo:
-        return (0, -1)
+        raise _empty(bound)
     return (lo, hi - lo)
+
+
+def _empty(bound) -> PropertyError:
+    # PRISM refuses these too: an empty window is a mistake (F would never hold, G always)
+    return PropertyError(f"the step bound {bound} admits no step (an empty window)")
 
 
 def path_objective(path, checker, what: str):
@@ -59,6 +64,4 @@ def path_objective(path, checker, what: str):
                                f"('{path}')")
     if k is None:
         return PathObjective(left, right)
-    if k < 0:   # an empty window: never holds
-        return PathObjective(np.zeros(n, bool), np.zeros(n, bool))
     return PathObjective(left, right, k)
