@@ -263,6 +263,7 @@ WORKERS = {"prepare": worker_prepare, "mcadas": worker_mcadas, "storm": worker_s
 def run_worker(kind, spec, timeout) -> dict:
     """Run one worker in a fresh process; adds its peak RSS (MiB) and wall time."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", kind]
+    spec = dict(spec, shared=str(SHARED))
     env = dict(os.environ)
     t0 = time.perf_counter()
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
@@ -588,12 +589,17 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=None,
                     help="folder for built models (default: a temporary folder)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--shared", type=Path, default=None,
+                    help="the shared reference data (default: ../shared beside the repository)")
     ap.add_argument("--worker", choices=sorted(WORKERS), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    global SHARED
     if args.worker:
         spec = json.loads(sys.stdin.read())
+        SHARED = Path(spec.get("shared", SHARED))
         _emit(WORKERS[args.worker](spec))
         return 0
+    SHARED = args.shared or SHARED
     for s in args.sections:
         if s not in SECTIONS:
             ap.error(f"unknown section {s!r}")

@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .graph import nnz_rows, peel_layers
+from .graph import nnz_rows, peel_layers, topological_rank
 from .system import System
 
 __all__ = ["acyclic_layers", "acyclic_solve", "LayerPlan", "layer_plan", "layered_pass"]
@@ -23,14 +23,30 @@ __all__ = ["acyclic_layers", "acyclic_solve", "LayerPlan", "layer_plan", "layere
 
 def acyclic_layers(system: System) -> np.ndarray | None:
     """Topological layers of the system's graph without self-loops, or ``None`` if it has a
-    cycle of length >= 2.  Layer 0 depends only on known states."""
+    cycle of length >= 2.  Layer 0 depends only on known states; every state's successors
+    lie in lower layers.
+
+    A compiled SCC pass decides acyclicity first (cyclic systems cost no peeling).  When
+    the backward pass will be the one triangular solve (one row per state, every state
+    can leave), any topological order will do and the SCC ranks are returned as they are
+    (one state per layer); otherwise Kahn's peeling groups the states into the fewest
+    layers, since the layered pass takes a Python step per layer."""
     A = system.A
     own = system.row_state[nnz_rows(A)]
     off = A.indices != own
-    layer = peel_layers(system.m, own[off], A.indices[off])
-    if (layer < 0).any():
+    src, dst = own[off], A.indices[off]
+    rank = topological_rank(system.m, src, dst)
+    if rank is None:
         return None
-    return layer
+    if one_solve(system):
+        return rank
+    return peel_layers(system.m, src, dst)
+
+
+def one_solve(system: System) -> bool:
+    """Whether the acyclic pass on ``system`` is one triangular solve (no Python step per
+    layer): one row per state and every state can leave."""
+    return system.deterministic and bool((system.offdiag > 0).all())
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,7 +161,7 @@ def acyclic_solve(system: System, opt, layer: np.ndarray):
     choice per state (rows that only loop on their state are never chosen).
     """
     m = system.m
-    if system.deterministic and (system.offdiag > 0).all():
+    if one_solve(system):
         return _acyclic_triangular(system, layer), np.zeros(m, np.int64)
     plan = layer_plan(system, layer)
     if opt is None or system.deterministic:

@@ -17,11 +17,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import NumericalError, UnsupportedError
-from .acyclic import acyclic_layers, acyclic_solve
+from .acyclic import acyclic_layers, acyclic_solve, one_solve
 from .env import SolverEnv
 from .result import Accuracy, NumericResult
 from .solvers import (UNIT_ROUNDOFF, baier_upper_bound, certify, collapse_end_components,
-                      elimination_solve, evaluate_policy, gauss_seidel, interval_iteration,
+                      elimination_solve, evaluate_policy, gauss_seidel, greedy_policy,
+                      interval_iteration,
                       linear_solve, optimistic_value_iteration, policy_iteration,
                       proper_policy, value_iteration)
 from .system import System
@@ -138,8 +139,8 @@ def _solve(system: System, opt, env: SolverEnv, spec: MethodSpec, *, kind, colla
             layers = acyclic_layers(system)
         if layers is not None:
             x, choice = acyclic_solve(system, opt, layers)
-            return NumericResult(x, x, x, Accuracy.EXACT, "acyclic", int(layers.max()) + 1,
-                                 choice=choice)
+            steps = 1 if one_solve(system) else int(layers.max()) + 1
+            return NumericResult(x, x, x, Accuracy.EXACT, "acyclic", steps, choice=choice)
         if method == "acyclic":
             raise UnsupportedError("the acyclic method needs a model whose only cycles are "
                                    "self-loops; this one has longer cycles (use "
@@ -194,8 +195,15 @@ def _solve(system: System, opt, env: SolverEnv, spec: MethodSpec, *, kind, colla
                              notes=(f"plain {method} iteration: the stopping rule gives no "
                                     "guarantee",))
     if method == "policy":
-        ch0 = proper_policy(work) if initial_choice is None or new_id is not None \
-            else initial_choice
+        if initial_choice is not None and new_id is None:
+            ch0 = initial_choice
+        elif not work.deterministic and (kind == "prob" or opt == "max"):
+            # every policy is proper here (no end component is left for probabilities,
+            # and Rmax keeps only states that reach the target under every policy): start
+            # from the greedy policy of a few value-iteration steps
+            ch0 = greedy_policy(work, opt)
+        else:
+            ch0 = proper_policy(work)
         x, ch, it = policy_iteration(work, opt, ch0, env)
         bounds = certify(work, opt, x, env)
         if bounds is None:

@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import connected_components
 __all__ = ["back_reach", "prob0", "prob1", "prob0a", "prob0e", "prob1a", "prob1e",
            "row_any", "row_all", "group_any", "group_all", "group_first", "nnz_rows",
            "gather_rows", "maximal_end_components", "bscc_labels", "scc_labels",
-           "edge_sccs", "condensation_layers", "peel_layers", "bottom_sccs", "matrix_edges"]
+           "edge_sccs", "condensation_layers", "peel_layers", "topological_rank", "bottom_sccs", "matrix_edges"]
 
 
 def nnz_rows(P: sp.csr_matrix) -> np.ndarray:
@@ -98,6 +98,10 @@ def back_reach(model, sources: np.ndarray, allowed_rows: np.ndarray | None = Non
     frontier = np.flatnonzero(sources)
     level = 0
     while frontier.size:
+        if level >= _LONG_BFS and not distances:
+            # a long chain: one compiled BFS over the rest instead of a step per layer
+            reached[_compiled_back_reach(model, frontier, allowed_rows)] = True
+            break
         level += 1
         rows = gather_rows(PT, frontier)[0]
         if allowed_rows is not None:
@@ -109,6 +113,33 @@ def back_reach(model, sources: np.ndarray, allowed_rows: np.ndarray | None = Non
             dist[states] = level
         frontier = states
     return (reached, dist) if distances else reached
+
+
+#: BFS layers handled by the frontier loop before :func:`back_reach` switches to one
+#: compiled breadth-first search (each layer costs a few numpy calls; a chain of 10^4
+#: layers would cost 10^4 of them)
+_LONG_BFS = 48
+
+
+def _compiled_back_reach(model, frontier: np.ndarray, allowed_rows) -> np.ndarray:
+    """States with a path (over ``allowed_rows``) to ``frontier``: one
+    ``scipy.sparse.csgraph.breadth_first_order`` from a virtual node joined to the
+    frontier, on the reversed state graph."""
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n = model.n_states
+    P = model.transitions
+    nr = _nnz_row(model)
+    src = P.indices                       # reversed edge: successor -> owner of the row
+    dst = model.row_state[nr]
+    if allowed_rows is not None:
+        keep = allowed_rows[nr]
+        src, dst = src[keep], dst[keep]
+    src = np.concatenate([src, np.full(frontier.size, n, src.dtype)])
+    dst = np.concatenate([dst, frontier.astype(dst.dtype)])
+    G = sp.csr_matrix((np.ones(src.size, np.int8), (src, dst)), shape=(n + 1, n + 1))
+    order = breadth_first_order(G, n, directed=True, return_predecessors=False)
+    return order[order < n]
 
 
 # ----------------------------------------------------------------------------- DTMC sets
@@ -192,6 +223,25 @@ def edge_sccs(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarray
     G = sp.csr_matrix((np.ones(src.size), (src, dst)), shape=(n, n))
     ncomp, lab = connected_components(G, directed=True, connection="strong")
     return int(ncomp), lab
+
+
+def topological_rank(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+    """A rank per node with ``rank[src] > rank[dst]`` on every edge (sinks low), or ``None``
+    when the graph has a cycle of length >= 2 (drop self-loops first if they do not
+    count).  One compiled SCC pass: the graph is acyclic iff every SCC is a single node,
+    and scipy numbers the components of a DAG in reverse topological order; that order is
+    checked on every edge (Kahn's peeling is the fallback), so nothing rests on it
+    unchecked."""
+    if n == 0:
+        return np.zeros(0, np.int64)
+    ncomp, lab = edge_sccs(n, src, dst)
+    if ncomp < n:
+        return None
+    lab = lab.astype(np.int64)
+    if src.size and not (lab[src] > lab[dst]).all():   # pragma: no cover - scipy's order
+        layer = peel_layers(n, src, dst)
+        return None if (layer < 0).any() else layer
+    return lab
 
 
 def peel_layers(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:

@@ -24,6 +24,7 @@ from .system import Bellman, System, sub_system, system_edges
 __all__ = ["UNIT_ROUNDOFF", "bounded_iterate", "value_iteration", "interval_iteration", "certify",
            "optimistic_value_iteration", "linear_solve", "elimination_solve",
            "acyclic_layers", "acyclic_solve", "evaluate_policy", "policy_iteration",
+           "greedy_policy",
            "proper_policy", "collapse_end_components", "baier_upper_bound", "gauss_seidel",
            "blockwise"]
 
@@ -299,6 +300,33 @@ def policy_iteration(system: System, opt, choice: np.ndarray, env):
         new = bell.argopt(q, best)
         choice[better] = new[better]
     raise NotConvergedError("policy iteration did not stabilise", iterations=k, residual=0.0)
+
+
+def greedy_policy(system: System, opt, *, chunk: int = 16, max_steps: int = 128
+                  ) -> np.ndarray:
+    """A starting policy for policy iteration from a few value-iteration steps: iterate from
+    0 in chunks of ``chunk``, ``2 chunk``, ``4 chunk`` ... steps until the greedy policy no
+    longer changes between two chunks (about ``max_steps`` steps at most).  Each step costs one SpMV, each policy
+    evaluation a sparse LU, so a good start saves most of the evaluations.
+
+    Only for systems on which *every* policy is proper (probabilities after Prob0E or end
+    component collapse; rewards under max after Prob1A): the greedy policy of arbitrary
+    values must be a valid start."""
+    bell = Bellman(system, opt)
+    x = np.zeros(system.m)
+    prev = None
+    done = 0
+    while done < max_steps:
+        for _ in range(chunk):
+            x = bell(x)
+        done += chunk
+        q = bell.q(x)
+        ch = bell.argopt(q, bell.reduce(q), prefer=prev)
+        if prev is not None and np.array_equal(ch, prev):
+            break
+        prev = ch
+        chunk *= 2
+    return ch
 
 
 def proper_policy(system: System) -> np.ndarray:

@@ -111,14 +111,27 @@ class Bellman:
                         None: None}[self.opt]
 
     def q(self, x: np.ndarray) -> np.ndarray:
-        return self.system.A @ x + self.system.b
+        y = self.system.A @ x
+        y += self.system.b
+        return y
 
     def reduce(self, q: np.ndarray) -> np.ndarray:
         if self._reduce is None:
             return q
         if q.size == 0:
             return np.zeros(self.system.m)
-        return self._reduce(q, self._starts)
+        # Choice by choice: the first row of every state, then the j-th row of the states
+        # that have one.  ``ufunc.reduceat`` costs 2-4 SpMVs on models with a few choices
+        # per state; this costs one gather per choice index (the same values: min and max
+        # are exact in floating point, in any order).
+        first, extra = _choice_columns(self.system)
+        if len(extra) > 8:       # many choices per state: reduceat is the better loop
+            return self._reduce(q, self._starts)
+        op = np.maximum if self.opt == "max" else np.minimum
+        r = q[first]
+        for states, rows in extra:
+            r[states] = op(r[states], q[rows])
+        return r
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return self.reduce(self.q(x))
@@ -147,6 +160,24 @@ class Bellman:
         if self.opt == "max":
             return q >= vr - tol
         return q <= vr + tol
+
+
+def _choice_columns(system: System):
+    """``(first row of each state, [(states with a j-th row, their j-th rows), ...])``,
+    cached on the system."""
+    d = system.__dict__
+    if "_cols" not in d:
+        gs = system.gs
+        cnt = np.diff(gs)
+        first = gs[:-1]
+        extra = []
+        for j in range(1, int(cnt.max(initial=1))):
+            st = np.flatnonzero(cnt > j)
+            extra.append((st, first[st] + j))
+            if len(extra) > 8:
+                break
+        object.__setattr__(system, "_cols", (first, extra))
+    return d["_cols"]
 
 
 def system_edges(system: System) -> tuple[np.ndarray, np.ndarray]:
