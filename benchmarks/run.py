@@ -453,6 +453,9 @@ def startup_section(args) -> list[dict]:
     out = []
     cases = [("python -c pass", [py, "-c", "pass"]),
              ("python -c 'import numpy, scipy.sparse'", [py, "-c", "import numpy, scipy.sparse"]),
+             ("python -c 'import numpy, scipy.sparse{,.linalg,.csgraph}'",
+              [py, "-c", "import numpy, scipy.sparse, scipy.sparse.linalg, "
+                         "scipy.sparse.csgraph"]),
              ("mcadas check die 'P=? [F \"six\"]'", [py, "-m", "mcadas", "check", str(die),
                                                       'P=? [F "six"]']),
              ("mcadas --version", [py, "-m", "mcadas", "--version"])]
@@ -468,8 +471,12 @@ def startup_section(args) -> list[dict]:
             w, c = _proc_time([py, "-c", code], rep)
             out.append({"what": "stormpy script: build DRN + check die", "wall_s": w,
                         "cpu_s": c})
+    # as installed: with byte-code caches (this environment may set PYTHONDONTWRITEBYTECODE,
+    # which would make every start compile mcadas and the generated parser from source)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     for what, cmd in cases:
-        w, c = _proc_time(cmd, rep)
+        _proc_time(cmd, 1, env)                     # warm-up: writes the byte-code caches
+        w, c = _proc_time(cmd, rep, env)
         out.append({"what": what, "wall_s": w, "cpu_s": c})
     return out
 

@@ -106,10 +106,12 @@ def test_layering(module, path):
 
 
 def test_lark_only_in_the_parsers():
-    """lark is imported only by the two parser modules: properties and PRISM models."""
+    """lark is imported only by the PRISM model parser and by the generator of the property
+    parser (which runs on the standalone module generated from grammar.lark ahead of
+    time)."""
     users = [m for m, p in _modules() if any(i.split(".")[0] == "lark"
                                              for i in _imports(p, m))]
-    assert users == ["mcadas.pctl.parser", "mcadas.prism.parser"]
+    assert users == ["mcadas.pctl._generate", "mcadas.prism.parser"]
 
 
 @pytest.mark.parametrize("module,path", list(_modules()), ids=lambda x: str(x))

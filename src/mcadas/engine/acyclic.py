@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .graph import nnz_rows, peel_layers, topological_rank
 from .system import System
@@ -185,5 +184,6 @@ def _acyclic_triangular(system: System, layer):
     cols = np.concatenate([pos[A.indices[off]], np.arange(m)])
     vals = np.concatenate([-A.data[off], system.offdiag[order]])
     M = sp.csr_matrix((vals, (rows, cols)), shape=(m, m))
+    import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
     y = spla.spsolve_triangular(M, system.b[order], lower=True)
     return y[pos]

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 __all__ = ["back_reach", "prob0", "prob1", "prob0a", "prob0e", "prob1a", "prob1e",
            "row_any", "row_all", "group_any", "group_all", "group_first", "nnz_rows",
@@ -221,8 +220,13 @@ def edge_sccs(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarray
     """Strongly connected components of the graph with edges ``src -> dst``:
     ``(n_components, label per node)``."""
     G = sp.csr_matrix((np.ones(src.size), (src, dst)), shape=(n, n))
+    from scipy.sparse.csgraph import connected_components  # lazy: ~50 ms of start-up
     ncomp, lab = connected_components(G, directed=True, connection="strong")
     return int(ncomp), lab
+
+
+#: graphs up to this many nodes are ranked by peeling instead of the compiled SCC pass
+_SMALL = 2048
 
 
 def topological_rank(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
@@ -234,6 +238,11 @@ def topological_rank(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray | N
     unchecked."""
     if n == 0:
         return np.zeros(0, np.int64)
+    if n <= _SMALL:
+        # small graphs: Kahn's peeling in numpy (its layers are such a rank), which spares
+        # short commands the import of scipy.sparse.csgraph
+        layer = peel_layers(n, src, dst)
+        return None if (layer < 0).any() else layer
     ncomp, lab = edge_sccs(n, src, dst)
     if ncomp < n:
         return None
@@ -285,6 +294,11 @@ def bottom_sccs(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     occurrence of the SCC labels), -1 for the other nodes."""
     if n == 0:
         return np.zeros(0, np.int64)
+    if n <= _SMALL:
+        # small graphs: Kahn's peeling in numpy (its layers are such a rank), which spares
+        # short commands the import of scipy.sparse.csgraph
+        layer = peel_layers(n, src, dst)
+        return None if (layer < 0).any() else layer
     ncomp, lab = edge_sccs(n, src, dst)
     leaves = lab[src] != lab[dst]
     is_bottom = np.ones(ncomp, bool)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import UnsupportedError
 from . import graph
@@ -44,6 +43,7 @@ def _stationary(model):
     vv = np.concatenate([rows_keep.data, np.ones(idx.size)])
     A = sp.csc_matrix((vv, (rr, cc)), shape=(idx.size, idx.size))
     rhs[first] = 1.0
+    import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
     x = spla.splu(A).solve(rhs)
     pi[idx] = np.clip(x, 0, None)
     return lab, pi, k

@@ -13,7 +13,6 @@ import warnings
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import NotConvergedError, NumericalError
 from .acyclic import acyclic_layers, acyclic_solve
@@ -221,6 +220,7 @@ def linear_solve(system: System, env):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
+            import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
             lu = spla.splu(M)
             x = lu.solve(system.b)
             w = lu.solve(np.ones(m))
@@ -486,6 +486,7 @@ def gauss_seidel(system: System, opt, x0: np.ndarray, env):
         M = (sp.identity(system.m, format="csr") - L).tocsr()
         x = x0.astype(float, copy=True)
         for k in range(1, env.max_iterations + 1):
+            import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
             y = spla.spsolve_triangular(M, Upart @ x + system.b, lower=True)
             if _diff_small(y, x, env.precision, env.relative):
                 return y, k

@@ -1,4 +1,5 @@
-"""Parser of PRISM/Storm property syntax (the only module of mcadas that imports lark).
+"""Parser of PRISM/Storm property syntax (the only module of mcadas that runs a Lark parser:
+the standalone ``_lark_parser`` generated from ``grammar.lark`` by ``_generate``).
 
 :func:`parse_property` parses one property, :func:`parse_properties` a property file (PRISM
 ``.props`` / Storm ``.pctl``), :func:`parse_constants` the ``--const`` text of the CLI.
@@ -13,10 +14,12 @@ import re
 from functools import lru_cache
 from importlib import resources
 
-import lark
-from lark import Token, Transformer, v_args
-from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, \
-    UnexpectedToken, VisitError
+# The LALR tables are built ahead of time: ``_lark_parser`` is Lark's standalone parser for
+# grammar.lark (regenerate with ``python -m mcadas.pctl._generate``); importing it builds no
+# table, which keeps ``mcadas check`` start-up short.
+from . import _lark_parser as _standalone
+from ._lark_parser import (Token, Transformer, UnexpectedCharacters, UnexpectedEOF,
+                           UnexpectedInput, UnexpectedToken, VisitError, v_args)
 
 from ..errors import InvalidTypeError, PropertyError, PropertySyntaxError, UnsupportedError
 from . import ast as A
@@ -335,10 +338,8 @@ def _inline_filter(node, filt):
 
 # ----------------------------------------------------------------------------- lark plumbing
 @lru_cache(maxsize=1)
-def _lark() -> lark.Lark:
-    grammar = resources.files(__package__).joinpath("grammar.lark").read_text()
-    return lark.Lark(grammar, parser="lalr", lexer="basic", start=["single", "file"],
-                     maybe_placeholders=True, propagate_positions=True)
+def _lark():
+    return _standalone.Lark_StandAlone()
 
 
 _STATE_START = {"IDENT", "INT", "REAL", "STRING", "LPAR", "BANG", "TRUE", "FALSE", "MINUS",
@@ -719,3 +720,4 @@ def _const_value(raw: str, name: str) -> int | float | bool:
     if v != v or v in (float("inf"), float("-inf")):
         raise PropertyError(f"value {raw!r} of constant {name} is not finite")
     return v
+
