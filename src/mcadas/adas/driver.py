@@ -116,6 +116,8 @@ class _Branches:
         self.parts = []
 
     def add(self, idx, rank, action, prob, rows, table_row=-1, sign=0, keep_all=False):
+        if not idx.size:                # most cases are empty in a layer: no numpy calls
+            return
         prob = np.broadcast_to(np.asarray(prob, dtype=np.float64), idx.shape)
         table_row = np.broadcast_to(np.asarray(table_row, np.int64), idx.shape)
         keep = prob > 0.0               # zero-probability branches are dropped
@@ -138,7 +140,9 @@ class _Branches:
 
 
 def _clamp_speed(v):
-    return np.clip(v, V_MIN, V_MAX)
+    # np.minimum/np.maximum: np.clip's Python wrapper costs more than the work on these
+    # small arrays
+    return np.minimum(np.maximum(v, V_MIN), V_MAX)
 
 
 def _successors(S: np.ndarray, R: _Rules) -> tuple:
@@ -152,104 +156,106 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
     pos = np.where(x < L, x > x1, True)
 
     def take(mask):
-        idx = np.flatnonzero(mask)
+        idx = mask.nonzero()[0]
         return idx, S[idx].copy()
 
     # ---------------------------------------------------------------- D1-D4 (mu = 2)
     dm = alive & (S[:, MU] == 2)
-    if not R.dm_at_end:
-        dm &= x < L
-    m12 = dm & (((lane == 2) & ~pos) | ((lane == 1) & pos))            # D1, D2
-    idx, rows = take(m12)
-    rows[:, MU] = 1
-    out.add(idx, 0, DRIVE, 1.0, rows)
+    if dm.any():
+        if not R.dm_at_end:
+            dm &= x < L
+        m12 = dm & (((lane == 2) & ~pos) | ((lane == 1) & pos))            # D1, D2
+        idx, rows = take(m12)
+        rows[:, MU] = 1
+        out.add(idx, 0, DRIVE, 1.0, rows)
 
-    m3 = dm & (lane == 1) & ~pos & (dist >= 1)                          # D3
-    m4 = dm & (lane == 2) & pos & (dist >= 1)                           # D4
-    P = np.zeros(len(S))
-    P[m3] = R.dm.p_lane1(R.driver, dist[m3], v[m3])
-    P[m4] = R.dm.p_lane2(R.driver, dist[m4])
-    idx, no = take(m3 | m4)                                             # D5: dist = 0
-    P = P[idx]
-    no[:, MU] = 1
-    yes = no.copy()
-    yes[:, LC] = 1
-    if not R.suggest:
-        out.add(idx, 0, DRIVE, P, yes)
-        out.add(idx, 0, DRIVE, 1.0 - P, no)
-    else:
-        g = R.gamma
-        out.add(idx, 0, SUG_CL, g + (1.0 - g) * P, yes)
-        out.add(idx, 0, SUG_CL, (1.0 - g) * (1.0 - P), no)
-        dec = no.copy()
-        dec[:, A] = R.a_dec
-        out.add(idx, 1, SUG_DEC, g, dec)        # merged with `no` when a = a_dec already
-        out.add(idx, 1, SUG_DEC, (1.0 - g) * P, yes)
-        out.add(idx, 1, SUG_DEC, (1.0 - g) * (1.0 - P), no)
-        out.add(idx, 2, SUG_CON, (1.0 - g) * P, yes)
-        out.add(idx, 2, SUG_CON, g + (1.0 - g) * (1.0 - P), no)
+        m3 = dm & (lane == 1) & ~pos & (dist >= 1)                          # D3
+        m4 = dm & (lane == 2) & pos & (dist >= 1)                           # D4
+        P = np.zeros(len(S))
+        P[m3] = R.dm.p_lane1(R.driver, dist[m3], v[m3])
+        P[m4] = R.dm.p_lane2(R.driver, dist[m4])
+        idx, no = take(m3 | m4)                                             # D5: dist = 0
+        P = P[idx]
+        no[:, MU] = 1
+        yes = no.copy()
+        yes[:, LC] = 1
+        if not R.suggest:
+            out.add(idx, 0, DRIVE, P, yes)
+            out.add(idx, 0, DRIVE, 1.0 - P, no)
+        else:
+            g = R.gamma
+            out.add(idx, 0, SUG_CL, g + (1.0 - g) * P, yes)
+            out.add(idx, 0, SUG_CL, (1.0 - g) * (1.0 - P), no)
+            dec = no.copy()
+            dec[:, A] = R.a_dec
+            out.add(idx, 1, SUG_DEC, g, dec)        # merged with `no` when a = a_dec already
+            out.add(idx, 1, SUG_DEC, (1.0 - g) * P, yes)
+            out.add(idx, 1, SUG_DEC, (1.0 - g) * (1.0 - P), no)
+            out.add(idx, 2, SUG_CON, (1.0 - g) * P, yes)
+            out.add(idx, 2, SUG_CON, g + (1.0 - g) * (1.0 - P), no)
 
     # ---------------------------------------------------------------- C1-C3 (mu = 1, lane keeping)
     ctl = alive & (S[:, MU] == 1)
-    keep = ctl & (S[:, LC] == 0) & (t < H)
-    fits = x <= L - v
-    gap = (x1 + R.v1) - (x + v)
-    safe = gap >= CRASH_MARGIN
+    if ctl.any():                      # a layer often holds one step kind only
+        keep = ctl & (S[:, LC] == 0) & (t < H)
+        fits = x <= L - v
+        gap = (x1 + R.v1) - (x + v)
+        safe = gap >= CRASH_MARGIN
 
-    def step(mask, *, advance=True):
-        """t+1, mu=2, and x+v (advance) or x=length."""
-        idx, rows = take(mask)
-        rows[:, T] += 1
-        rows[:, MU] = 2
-        if advance:
-            rows[:, X] += rows[:, V]
+        def step(mask, *, advance=True):
+            """t+1, mu=2, and x+v (advance) or x=length."""
+            idx, rows = take(mask)
+            rows[:, T] += 1
+            rows[:, MU] = 2
+            if advance:
+                rows[:, X] += rows[:, V]
+            else:
+                rows[:, X] = L
+            return idx, rows
+
+        c1 = keep & (lane == 1) & ~pos
+        # C1, first sub-case: following; the human picks a_h from the acc table
+        idx, rows = step(c1 & fits & safe & (dist >= 1))
+        a_h = R.acc.lookup(dist[idx], v[idx])
+        rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+        if R.accel_deltas is None:
+            rows[:, A] = a_h
+            out.add(idx, 0, DRIVE, 1.0, rows)
         else:
-            rows[:, X] = L
-        return idx, rows
-
-    c1 = keep & (lane == 1) & ~pos
-    # C1, first sub-case: following; the human picks a_h from the acc table
-    idx, rows = step(c1 & fits & safe & (dist >= 1))
-    a_h = R.acc.lookup(dist[idx], v[idx])
-    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-    if R.accel_deltas is None:
-        rows[:, A] = a_h
+            for j, da in enumerate(R.accel_deltas):
+                na = a_h + da
+                ok = (na >= A_MIN) & (na <= A_MAX)          # out-of-range options are removed
+                r = rows[ok].copy()
+                r[:, A] = na[ok]
+                out.add(idx[ok], j, _ACCEL0 + j, 1.0, r)
+        idx, rows = step(c1 & fits & ~safe)                                 # crash while following
+        rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+        rows[:, CR] = 1
         out.add(idx, 0, DRIVE, 1.0, rows)
-    else:
-        for j, da in enumerate(R.accel_deltas):
-            na = a_h + da
-            ok = (na >= A_MIN) & (na <= A_MAX)          # out-of-range options are removed
-            r = rows[ok].copy()
-            r[:, A] = na[ok]
-            out.add(idx[ok], j, _ACCEL0 + j, 1.0, r)
-    idx, rows = step(c1 & fits & ~safe)                                 # crash while following
-    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-    rows[:, CR] = 1
-    out.add(idx, 0, DRIVE, 1.0, rows)
-    idx, rows = step(c1 & ~fits & safe, advance=False)
-    out.add(idx, 0, DRIVE, 1.0, rows)
-    idx, rows = step(c1 & ~fits & ~safe, advance=False)
-    rows[:, CR] = 1
-    out.add(idx, 0, DRIVE, 1.0, rows)
+        idx, rows = step(c1 & ~fits & safe, advance=False)
+        out.add(idx, 0, DRIVE, 1.0, rows)
+        idx, rows = step(c1 & ~fits & ~safe, advance=False)
+        rows[:, CR] = 1
+        out.add(idx, 0, DRIVE, 1.0, rows)
 
-    c2 = keep & (lane == 1) & pos
-    idx, rows = step(c2 & fits)
-    va = rows[:, V] + rows[:, A]
-    inside = (va > V_MIN) & (va < V_MAX)
-    rows[:, V] = _clamp_speed(va)
-    rows[inside, A] = 0
-    out.add(idx, 0, DRIVE, 1.0, rows)
-    idx, rows = step(c2 & ~fits, advance=False)
-    out.add(idx, 0, DRIVE, 1.0, rows)
+        c2 = keep & (lane == 1) & pos
+        idx, rows = step(c2 & fits)
+        va = rows[:, V] + rows[:, A]
+        inside = (va > V_MIN) & (va < V_MAX)
+        rows[:, V] = _clamp_speed(va)
+        rows[inside, A] = 0
+        out.add(idx, 0, DRIVE, 1.0, rows)
+        idx, rows = step(c2 & ~fits, advance=False)
+        out.add(idx, 0, DRIVE, 1.0, rows)
 
-    c3 = keep & (lane == 2)
-    idx, rows = step(c3 & fits)
-    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-    rows[:, A] = 0
-    out.add(idx, 0, DRIVE, 1.0, rows)
-    idx, rows = step(c3 & ~fits, advance=False)
-    rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-    out.add(idx, 0, DRIVE, 1.0, rows)
+        c3 = keep & (lane == 2)
+        idx, rows = step(c3 & fits)
+        rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+        rows[:, A] = 0
+        out.add(idx, 0, DRIVE, 1.0, rows)
+        idx, rows = step(c3 & ~fits, advance=False)
+        rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+        out.add(idx, 0, DRIVE, 1.0, rows)
 
     # ---------------------------------------------------------------- C4 (mu = 1, lane change)
     idx, base = take(ctl & (S[:, LC] == 1) & (dist >= 1))               # no horizon guard
