@@ -7,7 +7,8 @@ the human chain, the paper's evaluation and a Dask sweep.
     python benchmarks/run.py --json results.json --repeat 3
 
 Every measurement runs in its own subprocess, one at a time, so that the peak resident memory
-(``ru_maxrss`` of that process, from ``os.wait4``) belongs to one tool and one model:
+(``VmHWM`` of that process; ``ru_maxrss`` from ``os.wait4`` where /proc is missing) belongs to
+one tool and one model:
 
 * **Storm** (stormpy, ``environments.sound()``, the same relative precision 1e-6 as mcadas)
   builds the model from the PRISM file and checks each property;
@@ -54,6 +55,19 @@ ADAS_PROPS = (("Pmin crashed", 'Pmin=? [F "crashed"]'),
 
 
 # ============================================================================ workers
+def _peak_rss_mib() -> float | None:
+    """Peak resident memory of this process since its exec (``VmHWM``).  The child's
+    ``ru_maxrss`` from ``wait4`` also counts the pages it shared with the parent between
+    fork and exec, so it never drops below the parent's own size."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
 def _emit(obj) -> None:
     sys.stdout.write("\n@@RESULT " + json.dumps(obj) + "\n")
     sys.stdout.flush()
@@ -297,7 +311,7 @@ def run_worker(kind, spec, timeout) -> dict:
         tail = (etext.strip().splitlines() or ["no output"])[-1]
         return {"error": f"exit {os.waitstatus_to_exitcode(status)}: {tail}"[:300],
                 "rss_mib": rss, "wall_s": wall}
-    res["rss_mib"] = rss
+    res["rss_mib"] = res.get("vmhwm_mib") or rss
     res["wall_s"] = wall
     return res
 
@@ -604,7 +618,9 @@ def main(argv=None) -> int:
     if args.worker:
         spec = json.loads(sys.stdin.read())
         SHARED = Path(spec.get("shared", SHARED))
-        _emit(WORKERS[args.worker](spec))
+        res = WORKERS[args.worker](spec)
+        res["vmhwm_mib"] = _peak_rss_mib()
+        _emit(res)
         return 0
     SHARED = args.shared or SHARED
     for s in args.sections:
