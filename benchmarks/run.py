@@ -278,7 +278,9 @@ def run_worker(kind, spec, timeout) -> dict:
     """Run one worker in a fresh process; adds its peak RSS (MiB) and wall time."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", kind]
     spec = dict(spec, shared=str(SHARED))
-    env = dict(os.environ)
+    # as installed (byte-code caches written and used): without them every worker would
+    # compile mcadas, including the 0.5 MB generated parser, and count that in its memory
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     t0 = time.perf_counter()
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=out, stderr=err, env=env)
