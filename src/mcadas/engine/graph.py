@@ -294,11 +294,6 @@ def bottom_sccs(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     occurrence of the SCC labels), -1 for the other nodes."""
     if n == 0:
         return np.zeros(0, np.int64)
-    if n <= _SMALL:
-        # small graphs: Kahn's peeling in numpy (its layers are such a rank), which spares
-        # short commands the import of scipy.sparse.csgraph
-        layer = peel_layers(n, src, dst)
-        return None if (layer < 0).any() else layer
     ncomp, lab = edge_sccs(n, src, dst)
     leaves = lab[src] != lab[dst]
     is_bottom = np.ones(ncomp, bool)
