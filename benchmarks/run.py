@@ -547,8 +547,8 @@ def dask_section(args) -> list[dict]:
     except ImportError:
         return [{"what": "dask", "note": "dask.distributed not installed"}]
     from mcadas.adas.sweep import run_sweep, sample_scenarios
-    n = 1000 if args.full else 60
-    workers = (1, 2, 3, 4) if args.full else (1, 2)
+    n = args.dask_scenarios or (1000 if args.full else 60)
+    workers = args.dask_workers or ((1, 2, 3, 4) if args.full else (1, 2))
     scen = sample_scenarios(n, seed=1)
     tables = SHARED / "reference/cbc_adas/tables/adas_v5"
     tables = tables if tables.is_dir() else None
@@ -614,6 +614,11 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--shared", type=Path, default=None,
                     help="the shared reference data (default: ../shared beside the repository)")
+    ap.add_argument("--dask-scenarios", type=int, default=None,
+                    help="scenarios of the Dask sweep (default 1000 with --full, else 60)")
+    ap.add_argument("--dask-workers", type=lambda s: tuple(int(x) for x in s.split(",")),
+                    default=None, help="worker counts of the Dask sweep (default 1,2,3,4 "
+                                       "with --full, else 1,2)")
     ap.add_argument("--worker", choices=sorted(WORKERS), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     global SHARED
