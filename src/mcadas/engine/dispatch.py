@@ -90,8 +90,10 @@ METHOD_TABLE: dict[str, MethodSpec] = {s.name: s for s in (
                "Gauss-Seidel value iteration (no guarantee)"),
 )}
 
-#: largest cyclic MDP part that ``auto`` tries with policy iteration (sparse LU per step)
-POLICY_ITERATION_LIMIT = 200_000
+#: largest cyclic MDP part that ``auto`` tries with policy iteration (sparse LU per step;
+#: started from the greedy policy of a few value-iteration steps it needs few LUs: QVBS
+#: firewire delay=36, 212k states, Rmin in 1 s, against > 120 s of optimistic iteration)
+POLICY_ITERATION_LIMIT = 500_000
 
 
 def _check_applicable(spec: MethodSpec, system: System) -> None:
