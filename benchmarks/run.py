@@ -415,6 +415,30 @@ def check_section(args, cache: Path) -> list[dict]:
     return rows
 
 
+def markdown(path: Path) -> str:
+    """The check table of a results JSON as Markdown (for docs/performance.md)."""
+    data = json.loads(Path(path).read_text())
+
+    def f(v, fmt):
+        return "-" if v is None else format(v, fmt)
+    out = ["| model | states | transitions | property | mcadas s | Storm s | ratio | "
+           "VI step / SpMV | II step / SpMV | mcadas MiB | Storm MiB | method / note |",
+           "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for r in data.get("check", []):
+        note = r.get("method") or ""
+        if r.get("mcadas_error"):
+            note = "mcadas: " + r["mcadas_error"]
+        if r.get("storm_error") and r["storm_error"] != "-":
+            note += f" (Storm: {r['storm_error']})"
+        out.append(f"| {r['model']} | {f(r.get('states'), 'd')} | {f(r.get('transitions'), 'd')} "
+                   f"| {r['property']} | {f(r.get('mcadas_s'), '.3f')} | "
+                   f"{f(r.get('storm_s'), '.3f')} | {f(r.get('ratio'), '.2f')} | "
+                   f"{f(r.get('vi_ratio'), '.2f')} | {f(r.get('ii_ratio'), '.2f')} | "
+                   f"{f(r.get('mcadas_rss_mib'), '.0f')} | {f(r.get('storm_rss_mib'), '.0f')} "
+                   f"| {note} |")
+    return "\n".join(out)
+
+
 def _f(v, fmt, width):
     return f"{'-':>{width}s}" if v is None else f"{v:{width}{fmt}}"
 
@@ -619,8 +643,13 @@ def main(argv=None) -> int:
     ap.add_argument("--dask-workers", type=lambda s: tuple(int(x) for x in s.split(",")),
                     default=None, help="worker counts of the Dask sweep (default 1,2,3,4 "
                                        "with --full, else 1,2)")
+    ap.add_argument("--markdown", type=Path, default=None, metavar="JSON",
+                    help="print the check table of a results file as Markdown and exit")
     ap.add_argument("--worker", choices=sorted(WORKERS), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.markdown:
+        print(markdown(args.markdown))
+        return 0
     global SHARED
     if args.worker:
         spec = json.loads(sys.stdin.read())
