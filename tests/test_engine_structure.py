@@ -181,3 +181,52 @@ def test_bad_solver_settings_raise_a_value_error_from_the_error_tree(kw):
 def test_unknown_method_names_the_choices():
     with pytest.raises(OptionError, match="unknown method 'x'; choose one of auto, "):
         SolverEnv(method="x")
+
+
+def test_check_result_is_built_from_the_one_numeric_result():
+    import json
+
+    import mcadas
+    from mcadas.pctl import parse_property
+    from mcadas.pctl.checker import Checker
+
+    b = ModelBuilder("dtmc")
+    for s, dist in {"s0": {"s1": 0.5, "s2": 0.25, "s0": 0.25},
+                    "s1": {"goal": 1 / 3, "fail": 2 / 3}, "s2": {"goal": 1},
+                    "goal": {"goal": 1}, "fail": {"fail": 1}}.items():
+        for t, p in dist.items():
+            b.add_transition(s, t, p)
+    b.add_label("goal", ["goal"])
+    m = b.build(initial="s0")
+    res, value = Checker(m).evaluate(parse_property('P=? [F "goal"]'))
+    assert isinstance(res, NumericResult) and res.accuracy is Accuracy.EXACT
+    assert value == pytest.approx(5 / 9, abs=1e-15)
+    cr = mcadas.check(m, 'P=? [F "goal"]')
+    assert cr.accuracy is Accuracy.EXACT and cr.value == value
+    assert json.loads(json.dumps(cr.to_json()))["accuracy"] == "exact"
+    many = mcadas.check_many(m, ['P=? [F "goal"]', 'P=? [F "goal" | false]'])
+    assert [c.value for c in many] == [value, value]
+    assert all(c.accuracy is Accuracy.EXACT for c in many)
+    assert many[0].method == "acyclic (batched)"
+    boolean = mcadas.check(m, 'P>=0.5 [F "goal"]')
+    assert boolean.value is True and boolean.lower is None
+
+
+def test_policy_iteration_honours_max_iterations():
+    from mcadas.errors import NotConvergedError
+    # Pmin: the proper initial policy plays a (0.5 + 0.25 x); b (1/3 + x/3) is optimal with
+    # x = 1/2, so policy iteration needs two evaluations
+    b, m = _mdp({"s0": [("a", {"s1": 0.5, "goal": 0.5}), ("b", {"s1": 2 / 3, "goal": 1 / 3})],
+                 "s1": [("c", {"s0": 0.5, "fail": 0.5})],
+                 "goal": [("g", {"goal": 1})], "fail": [("f", {"fail": 1})]})
+    target = np.zeros(m.n_states, bool)
+    target[b.state("goal")] = True
+    true = np.ones(m.n_states, bool)
+    with pytest.raises(NotConvergedError, match="policy iteration did not stabilise in 1 ") as e:
+        until_probabilities(m, true, target, opt="min",
+                            env=SolverEnv(method="policy", max_iterations=1))
+    assert e.value.iterations == 1
+    r = until_probabilities(m, true, target, opt="min",
+                            env=SolverEnv(method="policy", max_iterations=2))
+    assert r.values[b.state("s0")] == pytest.approx(0.5, abs=1e-9)
+    assert r.iterations == 2

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 from pathlib import Path
 
 from .engine.env import SolverEnv, resolve_env
+from .engine.result import NumericResult
 from .models.io import example_path
 from .models.io import load_model as _load_explicit
 from .pctl import ast as A
@@ -99,6 +101,14 @@ def _env(env, method, precision, relative):
     return env.with_(**changes) if changes else env
 
 
+def _result(text: str, result: NumericResult, value, model, seconds: float,
+            value_bounds: tuple | None = None) -> CheckResult:
+    """The CheckResult of one property from the checker's numeric result."""
+    return CheckResult.from_numeric(text, result, value, states=model.n_states,
+                                    initial_states=model.initial_states, time_s=seconds,
+                                    value_bounds=value_bounds)
+
+
 def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv | None = None,
           method: str | None = None, precision: float | None = None,
           relative: bool | None = None, scheduler: bool = False,
@@ -131,8 +141,12 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
     node, constants = _with_model_symbols(model, node, constants)
     if constants:
         node = A.substitute(node, constants)
-    r = Checker(model, constants=constants, env=_env(env, method, precision, relative),
-                scheduler=scheduler, lex_tolerance=lex_tolerance).check(node, text)
+    checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),
+                      scheduler=scheduler, lex_tolerance=lex_tolerance)
+    t0 = time.perf_counter()
+    result, value = checker.evaluate(node)
+    r = _result(text, result, value, model, time.perf_counter() - t0,
+                checker.last_value_bounds)
     return _dtmc_scheduler_note(model, r) if scheduler else r
 
 
@@ -169,7 +183,8 @@ def check_many(model_or_path, properties, *, constants: dict | None = None,
         nodes = [A.substitute(n, constants) for n in nodes]
     checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),
                       scheduler=scheduler)
-    out = checker.check_many(nodes, texts, errors=errors)
+    out = [o if isinstance(o, BaseException) else _result(t, o[0], o[1], model, o[2], o[3])
+           for t, o in zip(texts, checker.evaluate_many(nodes, errors=errors))]
     return [_dtmc_scheduler_note(model, r) for r in out] if scheduler else out
 
 

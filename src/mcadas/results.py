@@ -71,6 +71,22 @@ class CheckResult:
     multi: object | None = None
     value_bounds: tuple | None = None
 
+    @classmethod
+    def from_numeric(cls, prop: str, result, value, *, states: int = 0,
+                     initial_states: np.ndarray | None = None, time_s: float = 0.0,
+                     value_bounds: tuple | None = None) -> "CheckResult":
+        """The answer built from the engine's per-state result
+        (:class:`~mcadas.engine.result.NumericResult`: values, lower, upper, accuracy,
+        method, iterations, scheduler, notes) and the property's ``value``.  Boolean results
+        carry no bounds."""
+        is_bool = np.asarray(result.values).dtype == np.bool_
+        return cls(property=prop, values=result.values, value=value,
+                   lower=None if is_bool else result.lower,
+                   upper=None if is_bool else result.upper, accuracy=result.accuracy,
+                   method=result.method, iterations=result.iterations, time_s=time_s,
+                   states=states, initial_states=initial_states, scheduler=result.scheduler,
+                   notes=tuple(result.notes), value_bounds=value_bounds)
+
     @property
     def is_boolean(self) -> bool:
         return isinstance(self.value, (bool, np.bool_))
@@ -121,7 +137,7 @@ class CheckResult:
     def to_json(self) -> dict:
         return {"property": self.property, "value": _json_value(self.value),
                 "lower": _json_value(self.value_lower), "upper": _json_value(self.value_upper),
-                "accuracy": self.accuracy, "method": self.method,
+                "accuracy": str(self.accuracy), "method": self.method,
                 "iterations": int(self.iterations), "states": int(self.states),
                 "time_s": round(float(self.time_s), 6),
                 **({"notes": list(self.notes)} if self.notes else {}),

@@ -282,10 +282,12 @@ def evaluate_policy(system: System, choice: np.ndarray):
 
 def policy_iteration(system: System, opt, choice: np.ndarray, env):
     """Howard's policy iteration from a proper policy; switches only on strict improvement.
-    Returns ``(x, choice, iterations)``."""
+    Returns ``(x, choice, iterations)``; NotConvergedError after ``env.max_iterations``
+    policy evaluations without a stable policy."""
     bell = Bellman(system, opt)
     choice = choice.astype(np.int64, copy=True)
-    for k in range(1, 10_000):
+    gain = 0.0
+    for k in range(1, env.max_iterations + 1):
         sub = evaluate_policy(system, choice)
         x, _ = linear_solve(sub, env)
         if not np.isfinite(x).all():
@@ -297,9 +299,13 @@ def policy_iteration(system: System, opt, choice: np.ndarray, env):
         better = (best > cur + tol) if opt == "max" else (best < cur - tol)
         if not better.any():
             return x, choice, k
+        gain = float(np.max(np.abs(best - cur)[better]))
         new = bell.argopt(q, best)
         choice[better] = new[better]
-    raise NotConvergedError("policy iteration did not stabilise", iterations=k, residual=0.0)
+    raise NotConvergedError(f"policy iteration did not stabilise in {env.max_iterations} "
+                            f"iterations (last improvement {gain:.3g}); raise max_iterations "
+                            f"or try another method", iterations=env.max_iterations,
+                            residual=gain)
 
 
 def greedy_policy(system: System, opt, *, chunk: int = 16, max_steps: int = 128

@@ -30,6 +30,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Callable, Iterator, Mapping, Union
 
+from ..errors import PropertyError
+
 __all__ = [
     "Node", "Expr", "PathFormula",
     "BoolLiteral", "IntLiteral", "RealLiteral", "Ident", "Label", "Not", "Neg", "BinOp", "Ite",
@@ -273,6 +275,11 @@ def _opt_str(opt: str | None) -> str:
     return opt or ""
 
 
+def _check_opt(kind: str, opt: object) -> None:
+    if opt not in (None, "min", "max"):
+        raise PropertyError(f"{kind} operator: opt must be None, 'min' or 'max', not {opt!r}")
+
+
 def _query_str(bound: Bound | None) -> str:
     return "=?" if bound is None else str(bound)
 
@@ -292,6 +299,10 @@ class ProbOp(Expr):
     bound: Bound | None = None
     #: interval models: nature's optimisation after the scheduler's (``Pmaxmin``: "min")
     nature: str | None = None
+
+    def __post_init__(self):
+        _check_opt("P", self.opt)
+        _check_opt("P", self.nature)
 
     def __str__(self) -> str:
         return (f"P{_opt_str(self.opt)}{_opt_str(self.nature)}{_query_str(self.bound)} "
@@ -317,6 +328,10 @@ class RewardOp(Expr):
     #: interval models: nature's optimisation after the scheduler's (``Rminmax``: "max")
     nature: str | None = None
 
+    def __post_init__(self):
+        _check_opt("T" if self.steps else "R", self.opt)
+        _check_opt("T" if self.steps else "R", self.nature)
+
     def __str__(self) -> str:
         o = _opt_str(self.opt) + _opt_str(self.nature)
         if self.steps:
@@ -335,6 +350,9 @@ class SteadyOp(Expr):
     opt: str | None = None
     bound: Bound | None = None
 
+    def __post_init__(self):
+        _check_opt("S", self.opt)
+
     def __str__(self) -> str:
         return f"S{_opt_str(self.opt)}{_query_str(self.bound)} [{self.formula}]"
 
@@ -351,6 +369,11 @@ class Filter(Expr):
     op: str
     prop: Expr
     states: Expr | None = None
+
+    def __post_init__(self):
+        if self.op not in FILTER_OPS:
+            raise PropertyError(f"unknown filter operator {self.op!r}; expected one of "
+                                f"{', '.join(FILTER_OPS)}")
 
     def __str__(self) -> str:
         tail = "" if self.states is None else f", {_wrap(self.states, _P_ITE)}"

@@ -15,7 +15,8 @@ from functools import singledispatch
 import numpy as np
 
 from .. import engine
-from ..engine.env import NumericResult, SolverEnv, resolve_env, weakest
+from ..engine.env import SolverEnv, resolve_env
+from ..engine.result import NumericResult, weakest
 from ..errors import PropertyError, UnsupportedError
 from ..results import CheckResult
 from . import ast as A
@@ -25,26 +26,6 @@ from .objectives import step_window as _step_window
 from .objectives import steps as _steps
 
 __all__ = ["check_property", "Checker"]
-
-
-class _Values:
-    """Per-state values of a sub-formula with their bounds and provenance."""
-
-    __slots__ = ("values", "lower", "upper", "accuracy", "method", "iterations", "scheduler",
-                 "notes")
-
-    def __init__(self, values, lower=None, upper=None, accuracy="exact", method="graph",
-                 iterations=0, scheduler=None, notes=()):
-        self.values = values
-        self.lower = values if lower is None else lower
-        self.upper = values if upper is None else upper
-        self.accuracy, self.method, self.iterations = accuracy, method, iterations
-        self.scheduler, self.notes = scheduler, tuple(notes)
-
-    @classmethod
-    def of(cls, r: NumericResult):
-        return cls(r.values, r.lower, r.upper, r.accuracy, r.method, r.iterations,
-                   r.scheduler, r.notes)
 
 
 class Checker:
@@ -59,20 +40,23 @@ class Checker:
         self.constants = dict(constants or {})
         self.env = resolve_env(env)
         self.want_scheduler = scheduler
-        self._provenance: list[_Values] = []
+        self._provenance: list[NumericResult] = []
 
     # -------------------------------------------------------------- public entry
-    def check(self, node: A.Expr, text: str | None = None) -> CheckResult:
-        t0 = time.perf_counter()
+    def evaluate(self, node: A.Expr) -> tuple[NumericResult, object]:
+        """The property's per-state result and its value.
+
+        The :class:`~mcadas.engine.result.NumericResult` holds the per-state values (and
+        bounds) of the top formula, with accuracy, method, iterations and notes combined
+        over every operator the property used; the value is the one at the initial states
+        (the range over several, a boolean that holds in all of them) or the filter's.
+        """
         self._provenance = []
         model = self.model
         init = model.initial_states
-        if isinstance(node, A.MultiLex):
-            from .lexicographic import check_multilex
-            return check_multilex(self, node, text)
-        if isinstance(node, A.Multi):
-            from .multi import check_multi
-            return check_multi(self, node, text)
+        if isinstance(node, (A.Multi, A.MultiLex)):
+            raise UnsupportedError(f"{type(node).__name__.lower()}(...) has no per-state "
+                                   f"values: check it with Checker.check or mcadas.check")
         if isinstance(node, A.Filter):
             vals = self._values(node.prop, top=True)
             value = self._filter(node, vals.values)
@@ -86,27 +70,42 @@ class Checker:
                 iv = v[init]
                 value = float(iv[0]) if iv.size == 1 else (float(iv.min()), float(iv.max()))
         prov = self._provenance or [per_state]
-        acc = weakest(*(p.accuracy for p in prov)) if prov else "exact"
-        method = "+".join(dict.fromkeys(p.method for p in prov))
-        iters = sum(p.iterations for p in prov)
-        notes = tuple(n for p in prov for n in p.notes)
-        sched = per_state.scheduler if self.want_scheduler else None
-        is_bool = per_state.values.dtype == np.bool_
-        return CheckResult(
-            property=text if text is not None else str(node), values=per_state.values,
-            value=value, lower=None if is_bool else per_state.lower,
-            upper=None if is_bool else per_state.upper, accuracy=acc, method=method,
-            iterations=iters, time_s=time.perf_counter() - t0, states=model.n_states,
-            initial_states=init, scheduler=sched, notes=notes,
-            value_bounds=self.value_bounds(node, per_state))
+        combined = NumericResult(
+            per_state.values, per_state.lower, per_state.upper,
+            weakest(*(p.accuracy for p in prov)),
+            "+".join(dict.fromkeys(p.method for p in prov)),
+            sum(p.iterations for p in prov),
+            per_state.scheduler if self.want_scheduler else None,
+            tuple(n for p in prov for n in p.notes))
+        #: bounds of a filter(...) value (CheckResult.value_bounds), None otherwise
+        self.last_value_bounds = self.value_bounds(node, per_state)
+        return combined, value
 
-    def check_many(self, nodes, texts=None, *, errors: str = "raise"):
-        """Check several properties; plain reachability queries ``P=? [F phi]`` with the same
-        min/max are answered together by one batched backward pass when the model's only
-        cycles are self-loops (e.g. the liveness deadlines T = 16..26 of the ADAS models).
-        With ``errors="return"`` a property that cannot be checked yields its exception in
-        place of a result."""
-        texts = list(texts) if texts is not None else [str(n) for n in nodes]
+    def check(self, node: A.Expr, text: str | None = None) -> CheckResult:
+        """:meth:`evaluate` as a :class:`~mcadas.results.CheckResult` (as
+        :func:`mcadas.check` builds it)."""
+        t0 = time.perf_counter()
+        if isinstance(node, A.MultiLex):   # results of their own (fronts, vertices, memory)
+            from .lexicographic import check_multilex
+            return check_multilex(self, node, text)
+        if isinstance(node, A.Multi):
+            from .multi import check_multi
+            return check_multi(self, node, text)
+        r, value = self.evaluate(node)
+        return CheckResult.from_numeric(text if text is not None else str(node), r, value,
+                                        states=self.model.n_states,
+                                        initial_states=self.model.initial_states,
+                                        time_s=time.perf_counter() - t0,
+                                        value_bounds=self.last_value_bounds)
+
+    def evaluate_many(self, nodes, *, errors: str = "raise") -> list:
+        """:meth:`evaluate` for several properties: ``(result, value, seconds)`` per node.
+
+        Plain reachability queries ``P=? [F phi]`` with the same min/max are answered
+        together by one batched backward pass when the model's only cycles are self-loops
+        (e.g. the liveness deadlines T = 16..26 of the ADAS models).  With
+        ``errors="return"`` a property that cannot be checked yields its exception in place
+        of a result."""
         out: list = [None] * len(nodes)
         groups: dict = {}
         if not self.want_scheduler and not getattr(self.model, "is_interval", False):
@@ -141,22 +140,30 @@ class Checker:
                 v = r.values[:, j]
                 iv = v[init]
                 value = float(iv[0]) if iv.size == 1 else (float(iv.min()), float(iv.max()))
-                out[i] = CheckResult(property=texts[i], values=v, value=value, lower=v,
-                                     upper=v, accuracy=r.accuracy, method=r.method,
-                                     iterations=r.iterations, time_s=dt,
-                                     states=self.model.n_states, initial_states=init)
+                out[i] = (r.replace(values=v, lower=v, upper=v), value, dt, None)
         for i, node in enumerate(nodes):
             if out[i] is None:
+                t0 = time.perf_counter()
                 try:
-                    out[i] = self.check(node, texts[i])
+                    r, value = self.evaluate(node)
+                    out[i] = (r, value, time.perf_counter() - t0, self.last_value_bounds)
                 except Exception as e:  # noqa: BLE001
                     if errors == "raise":
                         raise
                     out[i] = e
         return out
 
+    def check_many(self, nodes, texts=None, *, errors: str = "raise"):
+        """:meth:`evaluate_many` as :class:`~mcadas.results.CheckResult` objects."""
+        texts = list(texts) if texts is not None else [str(n) for n in nodes]
+        model = self.model
+        return [o if isinstance(o, BaseException) else CheckResult.from_numeric(
+                    t, o[0], o[1], states=model.n_states,
+                    initial_states=model.initial_states, time_s=o[2], value_bounds=o[3])
+                for t, o in zip(texts, self.evaluate_many(nodes, errors=errors))]
+
     # -------------------------------------------------------------- dispatch
-    def _values(self, node: A.Expr, top: bool = False) -> _Values:
+    def _values(self, node: A.Expr, top: bool = False) -> NumericResult:
         if isinstance(node, (A.ProbOp, A.RewardOp, A.SteadyOp)):
             out = _operator(node, self)
             self._provenance.append(out)
@@ -168,7 +175,7 @@ class Checker:
                 raise UnsupportedError("filter(...) is supported only at the top of a "
                                        "property")
         mask = self._mask(node, allow_numeric=top)
-        return _Values(mask)
+        return NumericResult(mask)
 
     def _nested(self, node: A.Expr) -> np.ndarray:
         if isinstance(node, A.Filter):
@@ -269,10 +276,13 @@ def _opt_for(node, model):
     return "min" if node.bound.op in (">", ">=") else "max"
 
 
-def _compare(vals: _Values, bound: A.Bound, checker: Checker) -> _Values:
+def _compare(vals: NumericResult, bound: A.Bound, checker: Checker, *,
+             probability: bool = False) -> NumericResult:
     p = checker.constant(bound.value)
     if isinstance(p, bool):
         raise PropertyError(f"bound {bound} must be a number")
+    if probability and not 0.0 <= p <= 1.0:
+        raise PropertyError(f"probability bound {bound} is {p}, outside [0, 1]")
     op = bound.op
     cmp = {"<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal}[op]
     res = cmp(vals.values, p)
@@ -282,39 +292,40 @@ def _compare(vals: _Values, bound: A.Bound, checker: Checker) -> _Values:
     if not (sure_true | sure_false).all():
         k = int(np.count_nonzero(~(sure_true | sure_false)))
         notes = notes + (f"{k} state(s) have values within numerical error of the bound {p}",)
-    return _Values(res, accuracy=vals.accuracy, method=vals.method,
-                   iterations=vals.iterations, scheduler=vals.scheduler, notes=notes)
+    return NumericResult(res, accuracy=vals.accuracy, method=vals.method,
+                         iterations=vals.iterations, scheduler=vals.scheduler, notes=notes)
 
 
 @singledispatch
-def _operator(node, checker: Checker) -> _Values:  # pragma: no cover - dispatch table
+def _operator(node, checker: Checker) -> NumericResult:  # pragma: no cover - dispatch table
     raise UnsupportedError(f"cannot check {type(node).__name__}")
 
 
 @_operator.register
-def _(node: A.ProbOp, checker: Checker) -> _Values:
+def _(node: A.ProbOp, checker: Checker) -> NumericResult:
     model = checker.model
     if getattr(model, "is_interval", False):
         return _robust(node, checker)
     opt = _opt_for(node, model)
     vals = _path_probabilities(node.path, opt, checker)
     if node.bound is not None:
-        return _compare(vals, node.bound, checker)
+        return _compare(vals, node.bound, checker, probability=True)
     return vals
 
 
 @_operator.register
-def _(node: A.SteadyOp, checker: Checker) -> _Values:
+def _(node: A.SteadyOp, checker: Checker) -> NumericResult:
     model = checker.model
     if model.is_mdp:
         raise UnsupportedError("S (steady-state) properties are supported on DTMCs only")
     phi = checker._mask(node.formula)
-    vals = _Values.of(engine.steady_state_probabilities(model, phi, env=checker.env))
-    return _compare(vals, node.bound, checker) if node.bound is not None else vals
+    vals = engine.steady_state_probabilities(model, phi, env=checker.env)
+    return _compare(vals, node.bound, checker, probability=True) if node.bound is not None \
+        else vals
 
 
 @_operator.register
-def _(node: A.RewardOp, checker: Checker) -> _Values:
+def _(node: A.RewardOp, checker: Checker) -> NumericResult:
     model = checker.model
     if getattr(model, "is_interval", False):
         return _robust(node, checker)
@@ -357,7 +368,7 @@ def _(node: A.RewardOp, checker: Checker) -> _Values:
     else:
         raise UnsupportedError(f"'{path}' is not a reward formula (use F phi, C<=k, C, I=k "
                                f"or S)")
-    vals = _Values.of(r)
+    vals = r
     return _compare(vals, node.bound, checker) if node.bound is not None else vals
 
 
@@ -373,38 +384,38 @@ def _reward_name(reward, model):
     return reward
 
 
-def _until(left, right, bound, opt, checker) -> _Values:
+def _until(left, right, bound, opt, checker) -> NumericResult:
     model = checker.model
     env = checker.env
     sched = checker.want_scheduler and model.is_mdp
     window = _step_window(bound, checker)
     if window is None:
-        return _Values.of(engine.until_probabilities(model, left, right, opt=opt, env=env,
-                                                     scheduler=sched))
+        return engine.until_probabilities(model, left, right, opt=opt, env=env,
+                                          scheduler=sched)
     lo, k = window
     if k is not None and k < 0:
         z = np.zeros(model.n_states)
-        return _Values(z, method="bounded")
-    return _Values.of(engine.bounded_until_probabilities(
-        model, left, right, k, opt=opt, lower_steps=lo, env=env, scheduler=sched))
+        return NumericResult(z, method="bounded")
+    return engine.bounded_until_probabilities(
+        model, left, right, k, opt=opt, lower_steps=lo, env=env, scheduler=sched)
 
 
-def _dual(vals: _Values) -> _Values:
-    return _Values(1.0 - vals.values, 1.0 - vals.upper, 1.0 - vals.lower, vals.accuracy,
-                   vals.method, vals.iterations, vals.scheduler, vals.notes)
+def _dual(vals: NumericResult) -> NumericResult:
+    return NumericResult(1.0 - vals.values, 1.0 - vals.upper, 1.0 - vals.lower, vals.accuracy,
+                         vals.method, vals.iterations, vals.scheduler, vals.notes)
 
 
 def _flip(opt):
     return None if opt is None else ("max" if opt == "min" else "min")
 
 
-def _path_probabilities(path, opt, checker: Checker) -> _Values:
+def _path_probabilities(path, opt, checker: Checker) -> NumericResult:
     model = checker.model
     true = np.ones(model.n_states, bool)
     if isinstance(path, A.Next):
         psi = checker._mask(path.operand)
-        return _Values.of(engine.next_probabilities(
-            model, psi, opt=opt, scheduler=checker.want_scheduler and model.is_mdp))
+        return engine.next_probabilities(
+            model, psi, opt=opt, scheduler=checker.want_scheduler and model.is_mdp)
     if isinstance(path, A.Eventually):
         return _until(true, checker._mask(path.operand), path.bound, opt, checker)
     if isinstance(path, A.Until):
@@ -427,7 +438,7 @@ def _path_probabilities(path, opt, checker: Checker) -> _Values:
     raise UnsupportedError(f"'{path}' is not a probability path formula")
 
 
-def _conditional(path: A.Conditional, opt, checker: Checker) -> _Values:
+def _conditional(path: A.Conditional, opt, checker: Checker) -> NumericResult:
     """P(goal | cond): on a DTMC per state for F a || F b (three solves); otherwise (MDPs,
     until and step-bounded objectives) at the initial states through the product with the
     objectives' automata (engine.conditional_mdp)."""
@@ -437,17 +448,16 @@ def _conditional(path: A.Conditional, opt, checker: Checker) -> _Values:
             and g.bound is None and c.bound is None):
         a = checker._mask(g.operand)
         b = checker._mask(c.operand)
-        return _Values.of(engine.conditional_reachability(model, a, b, env=checker.env))
+        return engine.conditional_reachability(model, a, b, env=checker.env)
     from ..engine.conditional_mdp import conditional_probabilities
     goal = _path_objective(g, checker, "goal of a conditional query")
     cond = _path_objective(c, checker, "condition of a conditional query")
     r = conditional_probabilities(model, goal, cond, opt=opt, env=checker.env,
                                   scheduler=checker.want_scheduler and model.is_mdp)
-    out = _Values.of(r.result)
-    if model.is_mdp:
-        out.notes = out.notes + ("values only at the initial states (conditional on an "
-                                 "MDP)",) if model.n_states > model.initial_states.size \
-            else out.notes
+    out = r.result
+    if model.is_mdp and model.n_states > model.initial_states.size:
+        out = out.replace(notes=out.notes + ("values only at the initial states (conditional "
+                                             "on an MDP)",))
     return out
 
 

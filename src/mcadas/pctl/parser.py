@@ -66,6 +66,23 @@ def _par(node) -> str:
     return s if isinstance(node, (A.Ident, A.Label, A.BoolLiteral)) else f"({s})"
 
 
+def _literal_number(e) -> float | None:
+    """The value of a numeric literal (or its negation); None for other expressions."""
+    if isinstance(e, (A.IntLiteral, A.RealLiteral)):
+        return float(e.value)
+    if isinstance(e, A.Neg) and isinstance(e.operand, (A.IntLiteral, A.RealLiteral)):
+        return -float(e.operand.value)
+    return None
+
+
+def _probability_bound(bound, kw: Token):
+    """A literal probability bound must lie in [0, 1] (constants: checked when used)."""
+    v = None if bound is None else _literal_number(bound.value)
+    if v is not None and not 0.0 <= v <= 1.0:
+        raise _Invalid(f"probability bound {bound} lies outside [0, 1]", kw)
+    return bound
+
+
 def _opt_of(kw: Token, extra) -> str | None:
     """min/max from a keyword like Pmin plus an optional separate 'min' token (interval
     models: 'maxmin' etc., split by :func:`_split_opt`)."""
@@ -229,7 +246,8 @@ class _Build(Transformer):
         if cond is not None:
             node = A.Conditional(node, _path(cond, kw))
         o, nat = _split_opt(_opt_of(kw, opt))
-        return _inline_filter(A.ProbOp(node, o, bound, nature=nat), filt)
+        return _inline_filter(A.ProbOp(node, o, _probability_bound(bound, kw), nature=nat),
+                              filt)
 
     def reward_op(self, kw, index, opt, bound, path, filt):
         o, nat = _split_opt(_opt_of(kw, opt))
@@ -244,7 +262,7 @@ class _Build(Transformer):
 
     def steady_op(self, kw, opt, bound, formula, filt):
         return _inline_filter(A.SteadyOp(_state(formula, "inside S[...]", kw),
-                                         _opt_of(kw, opt), bound), filt)
+                                         _opt_of(kw, opt), _probability_bound(bound, kw)), filt)
 
     def reward_index(self, tok):
         if tok.type == "STRING":
