@@ -221,3 +221,25 @@ def test_every_adas_module_is_checked():
     expected = {"mcadas.adas." + p.stem for p in (SRC / "adas").glob("*.py")
                 if p.stem != "__init__"} | {"mcadas.adas"}
     assert names == expected and len(names) > 15
+
+
+TESTS = Path(__file__).resolve().parent
+
+
+@pytest.mark.parametrize("path", sorted(TESTS.glob("test_*.py")), ids=lambda p: p.name)
+def test_module_level_importorskip_only_before_the_first_test(path):
+    """A module-level ``pytest.importorskip`` skips the whole file: it belongs at the top of
+    a file that needs the package throughout, never below tests that do not (without
+    hypothesis, all 154 parser tests once skipped that way)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    first_test = None
+    for i, node in enumerate(tree.body):
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and node.name.startswith(
+                ("test", "Test")):
+            first_test = i if first_test is None else first_test
+        calls = [n for n in ast.walk(node) if isinstance(n, ast.Call)
+                 and isinstance(n.func, ast.Attribute) and n.func.attr == "importorskip"] \
+            if isinstance(node, (ast.Expr, ast.Assign)) else []
+        if calls and first_test is not None:
+            pytest.fail(f"{path.name}:{node.lineno}: module-level importorskip after the "
+                        f"first test skips the tests above it too")

@@ -166,5 +166,8 @@ def test_haddad_monmege_adversarial(qvbs_dir, tmp_path):
     assert abs(r.value - 0.7) <= 1e-6 * 0.7
     assert r.accuracy in ("exact", "bounded")
     t = mcadas.check(m, 'T=? [F "Done"]')
-    assert t.value == pytest.approx(3 * 2 ** 19 - 2, rel=1e-6)
-    assert t.lower[0] <= 3 * 2 ** 19 - 2 <= t.upper[0] or t.accuracy == "exact"
+    truth = 3 * 2 ** 19 - 2
+    assert t.value == pytest.approx(truth, rel=1e-6)
+    # a certified linear solve: the bounds must bracket the truth
+    assert t.accuracy == "bounded"
+    assert t.lower[0] <= truth <= t.upper[0], (t.lower[0], t.upper[0])

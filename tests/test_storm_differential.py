@@ -46,8 +46,11 @@ LOOSE_METHODS = ("value",)   # estimates: compared loosely
 THR = 0.4873
 THR2 = 0.3137
 
-# Constructs mcadas reports as unsupported, by design (counted, not failures).
-KNOWN_UNSUPPORTED = ("Rmax [C] with zero-reward end components",)
+# Constructs mcadas reports as unsupported, by design (counted, not failures).  None is left
+# since Rmax [C] with zero-reward end components became supported.
+KNOWN_UNSUPPORTED: tuple[str, ...] = ()
+# how many checks of the whole run meet them (the seeds are fixed, so this is exact)
+PINNED_UNSUPPORTED = 0
 
 
 @dataclass(frozen=True)
@@ -188,6 +191,33 @@ def _dtmc_property(text: str) -> str:
 STATS = collections.Counter()
 
 
+def _plan(seed: int, kind: str) -> list[tuple[Case, tuple[str, ...]]]:
+    """The properties a model checks and the methods each runs under.
+
+    To stay fast, each model checks a random half of the properties, each under 'auto'
+    and one other method (and sometimes plain value iteration); over the hundreds of
+    models every (property, method) pair is covered (test_the_sampling_plan_covers...)."""
+    methods = DTMC_METHODS if kind == "dtmc" else MDP_METHODS
+    all_cases = DTMC_CASES if kind == "dtmc" else MDP_CASES
+    pick = np.random.default_rng(seed + 7919)
+    keep = pick.random(len(all_cases)) < SAMPLE
+    out = []
+    for case, kept in zip(all_cases, keep):
+        if not kept:
+            continue
+        run: tuple[str, ...] = ("auto",)
+        if case.solver:
+            run += (methods[1 + int(pick.integers(len(methods) - 1))],)
+            if pick.random() < 0.25:
+                run += LOOSE_METHODS
+        out.append((case, run))
+    return out
+
+
+DTMC_SEEDS = range(N_DTMC // BATCH * BATCH)
+MDP_SEEDS = range(10_000, 10_000 + N_MDP // BATCH * BATCH)
+
+
 def _check_model(seed: int, kind: str, tmp_path):
     rm = random_model(seed, kind)
     path = tmp_path / f"{kind}{seed}.drn"
@@ -196,26 +226,12 @@ def _check_model(seed: int, kind: str, tmp_path):
     assert smodel.nr_states == rm.model.n_states
     assert smodel.nr_choices == rm.model.n_choices
     cache = {}
-    methods = DTMC_METHODS if kind == "dtmc" else MDP_METHODS
-    all_cases = DTMC_CASES if kind == "dtmc" else MDP_CASES
-    # To stay fast, each model checks a random half of the properties, each under 'auto'
-    # and one other method (and sometimes plain value iteration); over the hundreds of
-    # models every (property, method) pair is covered many times.
-    pick = np.random.default_rng(seed + 7919)
-    keep = pick.random(len(all_cases)) < SAMPLE
-    for case, kept in zip(all_cases, keep):
-        if not kept:
-            continue
+    for case, run in _plan(seed, kind):
         theirs = _storm(rm, smodel, case, cache)
         if theirs is None:
             STATS["no oracle"] += 1
             continue
         what = f"seed {seed} {kind} {case.ours}"
-        run = ("auto",)
-        if case.solver:
-            run += (methods[1 + int(pick.integers(len(methods) - 1))],)
-            if pick.random() < 0.25:
-                run += LOOSE_METHODS
         for method in run:
             want_sched = kind == "mdp" and case.sched and method == "auto"
             try:
@@ -262,7 +278,33 @@ def test_random_mdps(batch, tmp_path):
         STATS["mdp models"] += 1
 
 
+@pytest.mark.parametrize("kind", ["dtmc", "mdp"])
+def test_the_sampling_plan_covers_every_property_under_every_method(kind):
+    seeds = DTMC_SEEDS if kind == "dtmc" else MDP_SEEDS
+    methods = DTMC_METHODS if kind == "dtmc" else MDP_METHODS
+    all_cases = DTMC_CASES if kind == "dtmc" else MDP_CASES
+    pairs = collections.Counter()
+    for seed in seeds:
+        for case, run in _plan(seed, kind):
+            for method in run:
+                pairs[case.ours, method] += 1
+    for case in all_cases:
+        wanted = methods + LOOSE_METHODS if case.solver else ("auto",)
+        for method in wanted:
+            assert pairs[case.ours, method] >= 3, (case.ours, method, pairs[case.ours, method])
+
+
 def test_zz_summary(capsys):
-    """Prints what the differential tests compared (run with -s to see it)."""
+    """After all batches ran (the default run): every case had an oracle, every method and
+    the scheduler re-check were exercised, and exactly the pinned number of checks met the
+    one construct mcadas refuses by design."""
+    if STATS["dtmc models"] != len(DTMC_SEEDS) or STATS["mdp models"] != len(MDP_SEEDS):
+        pytest.skip("summary of the whole differential run: run all test_random_* batches")
     with capsys.disabled():
         print("\nstorm differential:", dict(sorted(STATS.items())))
+    assert STATS["no oracle"] == 0
+    for method in set(DTMC_METHODS + MDP_METHODS + LOOSE_METHODS):
+        assert STATS[f"method {method}"] > 0, method
+    assert STATS["scheduler checks"] > 0 and STATS["value checks"] > 0
+    unsupported = {k: v for k, v in STATS.items() if k.startswith("unsupported")}
+    assert sum(unsupported.values()) == PINNED_UNSUPPORTED, unsupported
