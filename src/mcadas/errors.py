@@ -97,6 +97,17 @@ class NumericalError(McadasError, ArithmeticError):
     """A numerical failure: crossing bounds, singular systems, certificates that fail."""
 
 
+class UndecidedError(NumericalError):
+    """A comparison with a threshold that floating point cannot decide (the value lies
+    within its error bound of the threshold) and exact arithmetic could not settle."""
+
+    def __init__(self, message: str, *, state: int, value: float, threshold: float):
+        super().__init__(message)
+        self.state = state
+        self.value = value
+        self.threshold = threshold
+
+
 class NotConvergedError(NumericalError):
     """An iterative method hit its iteration limit.  Never a quiet number."""
 

@@ -179,8 +179,14 @@ class Model:
             raise ModelError(
                 f"probabilities of {what} {s} sum to {float(sums[r])!r}, not 1 "
                 f"(tolerance {self.row_tolerance:g})", row=r, state=s)
-        # Normalise exactly so contraction arguments hold in floating point.
+        # Normalise exactly so contraction arguments hold in floating point.  The rows this
+        # changes keep their given values aside (the exact threshold comparisons of the
+        # checker read them: mcadas.engine.exact).
         if R:
+            changed = np.repeat(sums != 1.0, row_nnz)
+            if changed.any():
+                pos = np.flatnonzero(changed)
+                object.__setattr__(self, "_given_probabilities", (pos, data[pos].copy()))
             P.data /= np.repeat(sums, row_nnz)
         object.__setattr__(self, "transitions", P)
         object.__setattr__(self, "group_starts", _readonly(gs))

@@ -9,15 +9,18 @@ in all of them.
 
 from __future__ import annotations
 
+import operator
 import time
 from functools import singledispatch
+from typing import Callable
 
 import numpy as np
 
 from .. import engine
 from ..engine.env import SolverEnv, resolve_env
-from ..engine.result import NumericResult, weakest
-from ..errors import PropertyError, UnsupportedError
+from ..engine.exact import EXACT_LIMIT, exact_next, exact_probability, exact_until
+from ..engine.result import Accuracy, NumericResult, weakest
+from ..errors import PropertyError, UndecidedError, UnsupportedError
 from ..results import CheckResult
 from . import ast as A
 from .expr import evaluate, evaluate_constant
@@ -276,24 +279,93 @@ def _opt_for(node, model):
     return "min" if node.bound.op in (">", ">=") else "max"
 
 
+#: relative rounding error allowed for an exact (direct) result: comparisons closer than
+#: this to their threshold are decided in rational arithmetic (or reported undecided)
+ROUNDING = 2.0 ** -40
+
+_CMP = {"<": (np.less, operator.lt), "<=": (np.less_equal, operator.le),
+        ">": (np.greater, operator.gt), ">=": (np.greater_equal, operator.ge)}
+
+
 def _compare(vals: NumericResult, bound: A.Bound, checker: Checker, *,
-             probability: bool = False) -> NumericResult:
+             probability: bool = False, node: A.Expr | None = None,
+             exact: Callable[[np.ndarray], list | None] | None = None) -> NumericResult:
+    """The truth of ``value op p`` per state, never decided by rounding: where the value
+    lies within its error bound of ``p`` (``[lower, upper]``, widened by the rounding of a
+    direct method) the state's value is recomputed in rational arithmetic by ``exact``
+    (states -> Fractions, or None when it cannot), else UndecidedError names the state."""
     p = checker.constant(bound.value)
     if isinstance(p, bool):
         raise PropertyError(f"bound {bound} must be a number")
     if probability and not 0.0 <= p <= 1.0:
         raise PropertyError(f"probability bound {bound} is {p}, outside [0, 1]")
-    op = bound.op
-    cmp = {"<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal}[op]
-    res = cmp(vals.values, p)
-    sure_true = cmp(vals.lower, p) & cmp(vals.upper, p)
-    sure_false = ~cmp(vals.lower, p) & ~cmp(vals.upper, p)
+    cmp, cmp_exact = _CMP[bound.op]
+    v = vals.values
+    res = cmp(v, p)
     notes = vals.notes
-    if not (sure_true | sure_false).all():
-        k = int(np.count_nonzero(~(sure_true | sure_false)))
-        notes = notes + (f"{k} state(s) have values within numerical error of the bound {p}",)
+    if vals.accuracy == Accuracy.ESTIMATED:
+        return NumericResult(res, accuracy=vals.accuracy, method=vals.method,
+                             iterations=vals.iterations, scheduler=vals.scheduler,
+                             notes=notes)
+    finite = np.isfinite(v)
+    rad = np.where(finite, ROUNDING * np.maximum(np.abs(np.where(finite, v, 0.0)), abs(p)),
+                   0.0)
+    if probability:  # 0 and 1 come from the graph precomputation: no rounding
+        rad = np.where((v == 0) | (v == 1), 0.0, rad)
+    with np.errstate(invalid="ignore"):
+        lo, up = vals.lower - rad, vals.upper + rad
+        t_lo, t_up = cmp(lo, p), cmp(up, p)
+    open_ = t_lo != t_up
+    if open_.any():
+        states = np.flatnonzero(open_)
+        got = exact(states) if exact is not None else None
+        if got is None:
+            s = int(states[0])
+            what = f"'{node}'" if node is not None else f"the bound {bound}"
+            raise UndecidedError(
+                f"{what} is undecided at state {s}: the value {float(v[s])!r} lies within "
+                f"its error bound [{float(lo[s])!r}, {float(up[s])!r}] of the threshold {p} "
+                f"and exact arithmetic does not cover it (X, and unbounded U/F/G/W/R on "
+                f"DTMCs with at most {EXACT_LIMIT} undecided states)"
+                + (f"; {states.size} such states" if states.size > 1 else ""),
+                state=s, value=float(v[s]), threshold=float(p))
+        q = exact_probability(p)
+        res = res.copy()
+        res[states] = [cmp_exact(x, q) for x in got]
+        notes = notes + (f"{states.size} state(s) within rounding of the bound {p} decided "
+                         f"in exact rational arithmetic",)
     return NumericResult(res, accuracy=vals.accuracy, method=vals.method,
                          iterations=vals.iterations, scheduler=vals.scheduler, notes=notes)
+
+
+def _exact_path(path, opt, checker: Checker, states: np.ndarray):
+    """Exact values of a probability path formula at ``states`` (None if not covered)."""
+    model = checker.model
+    n_prov = len(checker._provenance)
+    true = np.ones(model.n_states, bool)
+    try:
+        if isinstance(path, A.Next):
+            return exact_next(model, checker._mask(path.operand), states, opt)
+        if model.is_mdp or getattr(path, "bound", None) is not None:
+            return None
+        if isinstance(path, A.Eventually):
+            return exact_until(model, true, checker._mask(path.operand), states)
+        if isinstance(path, A.Until):
+            return exact_until(model, checker._mask(path.left), checker._mask(path.right),
+                               states)
+        dual = None
+        if isinstance(path, A.Globally):
+            dual = exact_until(model, true, ~checker._mask(path.operand), states)
+        elif isinstance(path, A.WeakUntil):
+            a, b = checker._mask(path.left), checker._mask(path.right)
+            dual = exact_until(model, a & ~b, ~a & ~b, states)
+        elif isinstance(path, A.Release):
+            a, b = checker._mask(path.left), checker._mask(path.right)
+            dual = exact_until(model, ~a, ~b, states)
+        return None if dual is None else [1 - x for x in dual]
+    finally:
+        # masks re-evaluated here must not count twice in the provenance
+        del checker._provenance[n_prov:]
 
 
 @singledispatch
@@ -309,7 +381,8 @@ def _(node: A.ProbOp, checker: Checker) -> NumericResult:
     opt = _opt_for(node, model)
     vals = _path_probabilities(node.path, opt, checker)
     if node.bound is not None:
-        return _compare(vals, node.bound, checker, probability=True)
+        return _compare(vals, node.bound, checker, probability=True, node=node,
+                        exact=lambda states: _exact_path(node.path, opt, checker, states))
     return vals
 
 
@@ -320,8 +393,8 @@ def _(node: A.SteadyOp, checker: Checker) -> NumericResult:
         raise UnsupportedError("S (steady-state) properties are supported on DTMCs only")
     phi = checker._mask(node.formula)
     vals = engine.steady_state_probabilities(model, phi, env=checker.env)
-    return _compare(vals, node.bound, checker, probability=True) if node.bound is not None \
-        else vals
+    return _compare(vals, node.bound, checker, probability=True, node=node) \
+        if node.bound is not None else vals
 
 
 @_operator.register
@@ -368,8 +441,7 @@ def _(node: A.RewardOp, checker: Checker) -> NumericResult:
     else:
         raise UnsupportedError(f"'{path}' is not a reward formula (use F phi, C<=k, C, I=k "
                                f"or S)")
-    vals = r
-    return _compare(vals, node.bound, checker) if node.bound is not None else vals
+    return _compare(r, node.bound, checker, node=node) if node.bound is not None else r
 
 
 def _reward_name(reward, model):

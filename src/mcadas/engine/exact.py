@@ -1,0 +1,122 @@
+"""Exact rational values for the few states whose comparison with a threshold floating
+point cannot decide.
+
+A probability given as a double is taken to stand for the shortest decimal that reads back
+as that double (``Fraction(repr(p))``): the decimal a model file holds whenever it has at
+most 15 significant digits, and the one a shortest-round-trip printer (mcadas, Storm,
+PRISM) writes otherwise.  Rows the model normalised when it was built are read from the
+given values and normalised exactly.  On those rationals
+
+* ``P(X psi)`` is a sum over the successors (per row, then min/max on an MDP);
+* ``P(phi U psi)`` on a DTMC is the solution of a small linear system over the states the
+  queried ones can reach inside the undecided part, solved by Gaussian elimination in
+  :class:`fractions.Fraction` (when that part has at most ``limit`` states).
+
+Everything else returns ``None``: the caller then reports the comparison as undecided.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+
+from . import graph
+
+__all__ = ["exact_probability", "exact_row", "exact_next", "exact_until", "EXACT_LIMIT"]
+
+#: largest undecided sub-problem solved in rational arithmetic
+EXACT_LIMIT = 120
+
+
+def exact_probability(p: float) -> Fraction:
+    """The rational a stored probability stands for: its shortest round-trip decimal."""
+    return Fraction(repr(float(p)))
+
+
+def exact_row(model, r: int) -> list[tuple[int, Fraction]]:
+    """The successors of row ``r`` with their exact probabilities.  A row the model
+    normalised when it was built (its given values did not sum to 1 in floating point) is
+    normalised here exactly, from the given values."""
+    P = model.transitions
+    a, b = int(P.indptr[r]), int(P.indptr[r + 1])
+    vals = P.data[a:b]
+    given = model.__dict__.get("_given_probabilities")
+    if given is not None:
+        pos, raw = given
+        i = int(np.searchsorted(pos, a))
+        if i < pos.size and pos[i] == a:
+            vals = raw[i:i + (b - a)]
+            q = [exact_probability(v) for v in vals]
+            total = sum(q, Fraction(0))
+            return [(int(t), x / total) for t, x in zip(P.indices[a:b], q)]
+    return [(int(t), exact_probability(v)) for t, v in zip(P.indices[a:b], vals)]
+
+
+def _row_sums(model, rows: np.ndarray, psi: np.ndarray) -> list[Fraction]:
+    return [sum((x for t, x in exact_row(model, int(r)) if psi[t]), Fraction(0))
+            for r in rows]
+
+
+def exact_next(model, psi: np.ndarray, states: np.ndarray, opt: str | None = None
+               ) -> list[Fraction]:
+    """Exact ``P(X psi)`` (min/max over the rows on an MDP) at ``states``."""
+    gs = model.group_starts
+    out = []
+    for s in np.asarray(states, np.int64):
+        vals = _row_sums(model, np.arange(gs[s], gs[s + 1]), psi)
+        out.append(vals[0] if opt is None or len(vals) == 1 else
+                   (max(vals) if opt == "max" else min(vals)))
+    return out
+
+
+def exact_until(model, phi: np.ndarray, psi: np.ndarray, states: np.ndarray, *,
+                limit: int = EXACT_LIMIT) -> list[Fraction] | None:
+    """Exact ``P(phi U psi)`` on a DTMC at ``states``, or None (an MDP, or more than
+    ``limit`` undecided states reachable from them)."""
+    if model.is_mdp:
+        return None
+    no = graph.prob0(model, phi, psi)
+    yes = graph.prob1(model, phi, psi, no)
+    maybe = ~(yes | no)
+    states = np.asarray(states, np.int64)
+    # undecided states reachable from the queried ones through undecided states
+    seen = np.zeros(model.n_states, bool)
+    frontier = [int(s) for s in states if maybe[s]]
+    for s in frontier:
+        seen[s] = True
+    P = model.transitions
+    order = list(frontier)
+    while frontier:
+        nxt = []
+        for s in frontier:
+            for t in P.indices[P.indptr[s]:P.indptr[s + 1]]:
+                if maybe[t] and not seen[t]:
+                    seen[t] = True
+                    nxt.append(int(t))
+                    order.append(int(t))
+                    if len(order) > limit:
+                        return None
+        frontier = nxt
+    idx = {s: i for i, s in enumerate(order)}
+    m = len(order)
+    # (I - A) x = b, dense rational Gauss-Jordan elimination
+    M = [[Fraction(0)] * m + [Fraction(0)] for _ in range(m)]
+    for s, i in idx.items():
+        M[i][i] += 1
+        for t, q in exact_row(model, s):
+            if yes[t]:
+                M[i][m] += q
+            elif t in idx:
+                M[i][idx[t]] -= q
+    for c in range(m):
+        piv = next(r for r in range(c, m) if M[r][c] != 0)   # non-singular: no end comp.
+        M[c], M[piv] = M[piv], M[c]
+        inv = 1 / M[c][c]
+        M[c] = [v * inv for v in M[c]]
+        for r in range(m):
+            if r != c and M[r][c] != 0:
+                f = M[r][c]
+                M[r] = [a - f * b for a, b in zip(M[r], M[c])]
+    x = {s: M[i][m] for s, i in idx.items()}
+    return [Fraction(1) if yes[s] else Fraction(0) if no[s] else x[int(s)] for s in states]
