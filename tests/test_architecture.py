@@ -243,3 +243,33 @@ def test_module_level_importorskip_only_before_the_first_test(path):
         if calls and first_test is not None:
             pytest.fail(f"{path.name}:{node.lineno}: module-level importorskip after the "
                         f"first test skips the tests above it too")
+
+
+def test_the_package_is_typed():
+    """py.typed ships (PEP 561) and the public functions are annotated throughout, so a type
+    checker sees the API; .ci/run runs mypy on src/ ([tool.mypy] in pyproject.toml)."""
+    import inspect
+    import tomllib
+
+    import mcadas
+    import mcadas.engine
+
+    assert (SRC / "py.typed").is_file()
+    pyproject = tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text())
+    assert "py.typed" in pyproject["tool"]["setuptools"]["package-data"]["mcadas"]
+    assert "mypy" in pyproject["tool"]
+    assert any(d.startswith("mypy") for d in pyproject["project"]["optional-dependencies"]
+               ["test"])
+    missing = []
+    for mod in (mcadas, mcadas.engine):
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            if not inspect.isfunction(obj):
+                continue
+            sig = inspect.signature(obj)
+            if sig.return_annotation is inspect.Signature.empty:
+                missing.append(f"{mod.__name__}.{name} -> ?")
+            missing += [f"{mod.__name__}.{name}({p})" for p, v in sig.parameters.items()
+                        if v.annotation is inspect.Parameter.empty
+                        and v.kind not in (v.VAR_KEYWORD, v.VAR_POSITIONAL)]
+    assert not missing, f"unannotated public API: {missing}"

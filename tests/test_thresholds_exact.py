@@ -152,3 +152,68 @@ def test_storm_exact_agrees(drn):
         theirs = storm_values(sm, prop)
         ours = mcadas.check(m, prop).values
         assert np.allclose(ours, theirs, atol=1e-15, rtol=0), prop
+
+
+MDP_DRN = """// an MDP: choice a reaches goal with 0.17 + 0.28 + 0.05 (0.5000000000000001 in floating
+// point, 1/2 exactly), choice b with 0.4
+@type: MDP
+@parameters
+
+@reward_models
+
+@nr_states
+5
+@nr_choices
+6
+@model
+state 0 init
+\taction a
+\t\t1 : 0.17
+\t\t2 : 0.28
+\t\t3 : 0.05
+\t\t4 : 0.5
+\taction b
+\t\t1 : 0.4
+\t\t4 : 0.6
+state 1 goal
+\taction 0
+\t\t1 : 1
+state 2 goal
+\taction 0
+\t\t2 : 1
+state 3 goal
+\taction 0
+\t\t3 : 1
+state 4
+\taction 0
+\t\t4 : 1
+"""
+
+
+def test_mdp_thresholds_are_decided_by_exact_policy_iteration(tmp_path):
+    path = tmp_path / "m.drn"
+    path.write_text(MDP_DRN)
+    m = mcadas.load_model(path)
+    assert mcadas.check(m, 'Pmax=? [F "goal"]').value == 0.5000000000000001
+    assert mcadas.check(m, 'Pmax>0.5 [F "goal"]').value is False
+    assert mcadas.check(m, 'Pmax>=0.5 [F "goal"]').value is True
+    assert mcadas.check(m, 'Pmax>0.5 [X "goal"]').value is False
+    # universal bound: P<0.5 compares Pmax = 1/2, so it is false
+    assert mcadas.check(m, 'P<0.5 [F "goal"]').value is False
+    assert exact_until(m, np.ones(5, bool), m.labels["goal"], np.array([0]), opt="max") == \
+        [Fraction(1, 2)]
+    assert exact_until(m, np.ones(5, bool), m.labels["goal"], np.array([0]), opt="min") == \
+        [Fraction(2, 5)]
+    if _has_stormpy():   # Storm's exact mode agrees (when installed)
+        from storm_util import storm_build_drn, storm_values
+        sm = storm_build_drn(path, exact=True)
+        for prop in ('Pmax>0.5 [F "goal"]', 'Pmax>=0.5 [F "goal"]', 'Pmax>0.5 [X "goal"]'):
+            assert mcadas.check(m, prop).values.tolist() == storm_values(sm, prop).tolist()
+
+
+def _has_stormpy() -> bool:
+    try:
+        import stormpy  # noqa: F401
+    except ImportError:
+        return False
+    return True

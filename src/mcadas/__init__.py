@@ -5,7 +5,8 @@ __version__ = "0.1.0"
 
 from .errors import (FormatError, McadasError, MissingDependencyError, ModelError, PrismError,
                      PrismSyntaxError,
-                     NotConvergedError, NumericalError, PropertyError, PropertySyntaxError,
+                     NotConvergedError, NumericalError, OptionError, PropertyError,
+                     PropertySyntaxError, UndecidedError,
                      UnknownNameError, UnsupportedError, UserError)
 from .models import Dtmc, IntervalDtmc, IntervalMdp, Mdp, ModelBuilder, RewardModel, Scheduler, StepScheduler, Valuations
 from .engine import SolverEnv
@@ -16,6 +17,7 @@ __all__ = ["CheckResult", "SolverEnv", "check", "check_all", "check_many", "exam
            "parse_prism", "PrismError", "PrismSyntaxError",
            "Dtmc", "FormatError", "IntervalDtmc", "IntervalMdp", "Mdp", "McadasError",
            "MissingDependencyError", "ModelBuilder", "ModelError",
-           "NotConvergedError", "NumericalError", "PropertyError", "PropertySyntaxError",
+           "NotConvergedError", "NumericalError", "OptionError", "PropertyError",
+           "PropertySyntaxError", "UndecidedError",
            "RewardModel", "Scheduler", "StepScheduler", "UnknownNameError", "UnsupportedError",
            "UserError", "Valuations", "__version__"]

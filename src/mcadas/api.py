@@ -13,11 +13,13 @@ import dataclasses
 import os
 import time
 from pathlib import Path
+from typing import Any, Iterable, Union, cast
 
 from .engine.env import SolverEnv, resolve_env
 from .engine.result import NumericResult
 from .models.io import example_path
 from .models.io import load_model as _load_explicit
+from .models.model import Model
 from .pctl import ast as A
 from .pctl.checker import Checker
 from .pctl.parser import parse_properties, parse_property
@@ -83,15 +85,20 @@ def _with_model_symbols(model, node, constants):
     return node, constants
 
 
-def _model(model_or_path):
+ModelLike = Union[Model, str, "os.PathLike[str]"]
+PropertyLike = Union[str, A.Expr]
+
+
+def _model(model_or_path: ModelLike) -> Model:
     if isinstance(model_or_path, (str, os.PathLike, Path)):
         return load_model(model_or_path)
     return model_or_path
 
 
-def _env(env, method, precision, relative):
+def _env(env: SolverEnv | None, method: str | None, precision: float | None,
+         relative: bool | None) -> SolverEnv:
     env = resolve_env(env)
-    changes = {}
+    changes: dict[str, Any] = {}
     if method is not None:
         changes["method"] = method
     if precision is not None:
@@ -101,15 +108,16 @@ def _env(env, method, precision, relative):
     return env.with_(**changes) if changes else env
 
 
-def _result(text: str, result: NumericResult, value, model, seconds: float,
-            value_bounds: tuple | None = None) -> CheckResult:
+def _result(text: str, result: NumericResult, value: object, model: Model,
+            seconds: float, value_bounds: tuple | None = None) -> CheckResult:
     """The CheckResult of one property from the checker's numeric result."""
     return CheckResult.from_numeric(text, result, value, states=model.n_states,
                                     initial_states=model.initial_states, time_s=seconds,
                                     value_bounds=value_bounds)
 
 
-def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv | None = None,
+def check(model_or_path: ModelLike, prop: PropertyLike, *, constants: dict | None = None,
+          env: SolverEnv | None = None,
           method: str | None = None, precision: float | None = None,
           relative: bool | None = None, scheduler: bool = False,
           lex_tolerance: float = 0.0) -> CheckResult:
@@ -140,9 +148,11 @@ def check(model_or_path, prop, *, constants: dict | None = None, env: SolverEnv 
     text = str(node)
     node, constants = _with_model_symbols(model, node, constants)
     if constants:
-        node = A.substitute(node, constants)
+        node = cast(A.Expr, A.substitute(node, constants))
     checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),
                       scheduler=scheduler, lex_tolerance=lex_tolerance)
+    if isinstance(node, (A.Multi, A.MultiLex)):   # fronts, vertices: results of their own
+        return checker.check(node, text)
     t0 = time.perf_counter()
     result, value = checker.evaluate(node)
     r = _result(text, result, value, model, time.perf_counter() - t0,
@@ -161,10 +171,11 @@ def _dtmc_scheduler_note(model, r):
     return dataclasses.replace(r, notes=tuple(r.notes) + (DTMC_SCHEDULER_NOTE,))
 
 
-def check_many(model_or_path, properties, *, constants: dict | None = None,
-               env: SolverEnv | None = None, method: str | None = None,
-               precision: float | None = None, relative: bool | None = None,
-               scheduler: bool = False, errors: str = "raise") -> list:
+def check_many(model_or_path: ModelLike, properties: Iterable[PropertyLike], *,
+               constants: dict | None = None, env: SolverEnv | None = None,
+               method: str | None = None, precision: float | None = None,
+               relative: bool | None = None, scheduler: bool = False,
+               errors: str = "raise") -> list[CheckResult | Exception]:
     """Check a list of properties (strings or parsed nodes) on one model.
 
     Same results as calling :func:`check` for each, but plain reachability queries with the
@@ -180,18 +191,20 @@ def check_many(model_or_path, properties, *, constants: dict | None = None,
         nodes = [e[0] for e in expanded]
         constants = expanded[0][1]
     if constants:
-        nodes = [A.substitute(n, constants) for n in nodes]
+        nodes = [cast(A.Expr, A.substitute(n, constants)) for n in nodes]
     checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),
                       scheduler=scheduler)
-    out = [o if isinstance(o, BaseException) else _result(t, o[0], o[1], model, o[2], o[3])
-           for t, o in zip(texts, checker.evaluate_many(nodes, errors=errors))]
+    out = [o if isinstance(o, (Exception, CheckResult))
+           else _result(t, o[0], o[1], model, o[2], o[3])
+           for t, o in zip(texts, checker.evaluate_many(nodes, errors=errors, texts=texts))]
     return [_dtmc_scheduler_note(model, r) for r in out] if scheduler else out
 
 
-def check_all(model_or_path, properties, *, constants: dict | None = None, **kw
-              ) -> list[CheckResult]:
+def check_all(model_or_path: ModelLike, properties: str | Iterable[PropertyLike], *,
+              constants: dict | None = None, **kw: Any) -> list[CheckResult | Exception]:
     """Check every property of a property file's text (or a list of property strings)."""
     model = _model(model_or_path)
+    props: list[PropertyLike]
     if isinstance(properties, str):
         pf = parse_properties(properties, constants=constants)
         props = [p.node for p in pf.properties]

@@ -63,7 +63,11 @@ class PropertyError(UserError, ValueError):
 
 
 class PropertySyntaxError(PropertyError):
-    """A property that does not parse.  Carries line, column, offending text and expectation."""
+    """A property that does not parse.  Carries line, column, offending text and expectation
+    (and, when the parser has them, a ``hint`` and an ``excerpt`` with a caret)."""
+
+    hint: str | None = None
+    excerpt: str | None = None
 
     def __init__(self, message: str, *, line: int | None = None, column: int | None = None,
                  text: str | None = None, expected: list[str] | None = None,

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import builtins
 import json
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +64,7 @@ class CheckResult:
     time_s: float = 0.0
     states: int = 0
     initial_states: np.ndarray | None = None
-    scheduler: object | None = None
+    scheduler: Any = None   # Scheduler, StepScheduler or None (models layer)
     notes: tuple = field(default_factory=tuple)
     pareto: np.ndarray | None = None
     outer: np.ndarray | None = None
@@ -87,18 +89,18 @@ class CheckResult:
                    states=states, initial_states=initial_states, scheduler=result.scheduler,
                    notes=tuple(result.notes), value_bounds=value_bounds)
 
-    @property
+    @builtins.property  # the field 'property' shadows the builtin here
     def is_boolean(self) -> bool:
         return isinstance(self.value, (bool, np.bool_))
 
-    @property
+    @builtins.property  # the field 'property' shadows the builtin here
     def value_lower(self):
         """Guaranteed lower bound of :attr:`value` (numeric queries)."""
         if self.value_bounds is not None:
             return self.value_bounds[0]
         return self._at_init(self.lower, min)
 
-    @property
+    @builtins.property  # the field 'property' shadows the builtin here
     def value_upper(self):
         """Guaranteed upper bound of :attr:`value` (numeric queries)."""
         if self.value_bounds is not None:
@@ -114,7 +116,7 @@ class CheckResult:
     def __float__(self) -> float:
         if isinstance(self.value, tuple):
             raise TypeError("the property has a range of values over several initial states")
-        return float(self.value)
+        return float(self.value)  # type: ignore[arg-type]  # a number or a bool here
 
     def __bool__(self) -> bool:
         if self.is_boolean:

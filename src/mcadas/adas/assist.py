@@ -38,13 +38,24 @@ from __future__ import annotations
 
 import numbers
 from dataclasses import dataclass, replace
+from typing import Any, cast
 
 import numpy as np
 
 from ..errors import InvalidTypeError, UserError
 from ..models.model import Mdp
-from .driver import (_BASE_ACTIONS, A_MAX, A_MIN, ADAS_VARIABLES, _check_decimals,
-                     _check_tables, _explore, _labels, _Rules, _valuations)
+from .driver import (
+    _BASE_ACTIONS,
+    A_MAX,
+    A_MIN,
+    ADAS_VARIABLES,
+    _check_decimals,
+    _check_tables,
+    _explore,
+    _labels,
+    _Rules,
+    _valuations,
+)
 from .scenario import Scenario
 from .tables import Tables
 
@@ -130,7 +141,8 @@ class Interventions:
         bad = [n for n in names if n not in ("suggest", "accel", "steer")]
         if bad:
             raise InterventionError(f"unknown intervention {bad[0]!r}; use suggest, accel, steer")
-        return replace(self, **{n: False for n in names})
+        off: dict[str, Any] = {n: False for n in names}
+        return replace(self, **off)
 
     @property
     def action_names(self) -> tuple[str, ...]:
@@ -199,7 +211,8 @@ def _adas_rules(scenario, tables, interventions, *, lc_decimals=2, keep_lc_branc
     else:
         control = control.human()
         n_steer = 1
-    R = _Rules(driver=scenario.driver, v0=scenario.v0, v1=scenario.v1, x1=scenario.x1,
+    R = _Rules(driver=cast(int, scenario.driver), v0=scenario.v0, v1=scenario.v1,
+               x1=scenario.x1,
                length=scenario.length, horizon=scenario.horizon_for("adas"),
                control=control, acc=tables.acc, dm=tables.dm, dm_at_end=False,
                suggest=iv.suggest, gamma=iv.gamma, a_dec=iv.a_dec,

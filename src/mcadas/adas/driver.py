@@ -30,13 +30,14 @@ are switched by :class:`_Rules`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from ..errors import InvalidArgumentError, InvalidTypeError, ModelError
 from ..models.model import Dtmc, Valuations
 from .scenario import Scenario
-from .tables import D_LC_MAX, V_MAX, V_MIN, ControlTable, Tables
+from .tables import D_LC_MAX, V_MAX, V_MIN, AccTable, ControlTable, DmTable, Tables
 
 __all__ = ["build_human_dtmc", "HUMAN_VARIABLES", "ADAS_VARIABLES", "CRASH_MARGIN",
            "A_MIN", "A_MAX"]
@@ -75,8 +76,8 @@ class _Rules:
     length: int
     horizon: int
     control: ControlTable
-    acc: object
-    dm: object
+    acc: AccTable
+    dm: DmTable
     dm_at_end: bool = True          # human: D4 still fires at x = length
     suggest: bool = False
     gamma: float = 0.1

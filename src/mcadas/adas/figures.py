@@ -70,7 +70,7 @@ def surface_data(results, *, x1: int | None = None) -> dict:
     """
     tab = _table(_rows(results))
     if x1 is None:
-        counts = defaultdict(int)
+        counts: defaultdict[int, int] = defaultdict(int)
         for (s, d, a, b, c), vals in tab.items():
             if ("safety", None) in vals:
                 counts[c] += 1

@@ -62,7 +62,7 @@ def _mpl():
     return Figure, FigureCanvasAgg, Rectangle, Line2D, Patch
 
 
-def _keyframes(traj: dict) -> dict[str, np.ndarray]:
+def _keyframes(traj: dict) -> dict:
     """One point per change of (t, x, lane) along a trajectory, plus the crash flag."""
     t, x, lane = (np.asarray(traj[k]) for k in ("t", "x", "lane"))
     crashed = np.asarray(traj.get("crashed", np.zeros(t.size, bool)), bool)

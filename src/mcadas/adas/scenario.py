@@ -15,6 +15,8 @@ and starts at ``x1``.  The road is ``length`` metres long.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numbers
 from dataclasses import dataclass
 
@@ -139,7 +141,7 @@ class Scenario:
     @property
     def driver_name(self) -> str:
         """``"aggressive"``, ``"average"`` or ``"cautious"``."""
-        return _DRIVER_NAMES[self.driver]
+        return _DRIVER_NAMES[cast(int, self.driver)]  # a code after __post_init__
 
     def horizon_for(self, system: str) -> int:
         """The horizon used when building ``system`` (``"human"`` or ``"adas"``).
@@ -165,7 +167,7 @@ class Scenario:
 
     def as_tuple(self) -> tuple[int, int, int, int]:
         """The code form ``(driver type, v0, v1, x1)``."""
-        return (self.driver, self.v0, self.v1, self.x1)
+        return (cast(int, self.driver), self.v0, self.v1, self.x1)
 
     def __str__(self) -> str:
         extra = "" if self.length == DEFAULT_LENGTH else f", length={self.length}"

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import UserError
+from ..models.model import Model
 
 __all__ = ["Runs", "RunStats", "sample_runs", "pick_run"]
 
@@ -75,7 +76,7 @@ class Runs:
 
     states: np.ndarray
     lengths: np.ndarray
-    model: object
+    model: Model
     truncated: np.ndarray
 
     @property

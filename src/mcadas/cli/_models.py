@@ -142,7 +142,7 @@ def cmd_build(args) -> int:
 def describe(model) -> dict:
     """A JSON-ready summary of a model (what ``mcadas info --json`` prints)."""
     labels = {k: int(np.count_nonzero(v)) for k, v in sorted(model.labels.items())}
-    variables = {}
+    variables: dict[str, dict[str, object]] = {}
     if model.valuations is not None:
         for nm in model.valuations.names:
             col = model.valuations[nm]
@@ -152,7 +152,7 @@ def describe(model) -> dict:
             else:
                 variables[nm] = {"type": "int", "min": int(col.min()) if col.size else None,
                                  "max": int(col.max()) if col.size else None}
-    rewards = {}
+    rewards: dict[str, dict[str, object]] = {}
     for nm, rm in model.rewards.items():
         rewards[nm] = {"state": rm.state is not None, "action": rm.action is not None}
         if rm.state is not None:

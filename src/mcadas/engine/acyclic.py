@@ -144,7 +144,7 @@ def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
             red = reduce.reduceat(val, starts, axis=0)
             red = np.where(np.isinf(red) & (red == bad), 0.0, red)
         x[states] = red if targets is None else np.where(targets[states], 1.0, red)
-        if choices and reduce is not None:
+        if choice is not None and reduce is not None:
             hit = (val == np.repeat(red, np.diff(np.append(starts, b - a))))
             idx = np.where(hit, np.arange(b - a), b - a)
             first = np.minimum.reduceat(idx, starts)

@@ -5,20 +5,23 @@ the expected value at the first target state they are built from
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import UnsupportedError
+from ..models.model import Model
 from . import graph
 from ._common import assemble, check_mask, clip01
 from .dispatch import solve_system
-from .env import resolve_env
+from .env import SolverEnv, resolve_env
 from .probabilities import reachability_probabilities
-from .result import NumericResult, weakest
+from .result import Accuracy, NumericResult, weakest
 from .system import make_system
 
 __all__ = ["expected_terminal_values", "conditional_reachability"]
 
 
-def expected_terminal_values(model, target, terminal, *, env=None) -> NumericResult:
+def expected_terminal_values(model: Model, target: np.ndarray, terminal: ArrayLike, *,
+                             env: SolverEnv | None = None) -> NumericResult:
     """E[terminal(s_T)] where s_T is the first ``target`` state reached (0 if none), on a
     DTMC.  ``terminal`` gives the value of each target state (in [0, 1])."""
     env = resolve_env(env)
@@ -32,7 +35,8 @@ def expected_terminal_values(model, target, terminal, *, env=None) -> NumericRes
     return NumericResult(v, l, u, out.accuracy, out.method, out.iterations, None, out.notes)
 
 
-def conditional_reachability(model, goal, condition, *, env=None) -> NumericResult:
+def conditional_reachability(model: Model, goal: np.ndarray, condition: np.ndarray, *,
+                             env: SolverEnv | None = None) -> NumericResult:
     """P(F goal | F condition) on a DTMC, without cancellation: three solves
     (design/algorithms.md section 12).  NaN where P(F condition) = 0 (undefined)."""
     if model.is_mdp:
@@ -49,7 +53,7 @@ def conditional_reachability(model, goal, condition, *, env=None) -> NumericResu
     if not np.array_equal(tl, tu):
         lo = expected_terminal_values(model, goal | condition, tl, env=env).lower
         hi = expected_terminal_values(model, goal | condition, tu, env=env).upper
-        acc = "bounded" if acc == "exact" else acc
+        acc = Accuracy.BOUNDED if acc == Accuracy.EXACT else acc
     else:
         lo, hi = both.lower, both.upper
     acc = weakest(acc, ya.accuracy, yb.accuracy)

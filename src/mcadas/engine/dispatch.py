@@ -104,7 +104,7 @@ def _check_applicable(spec: MethodSpec, system: System) -> None:
                                f"'policy' or 'value' on an MDP")
 
 
-def solve_system(system: System, opt, env: SolverEnv, *, kind: str = "prob",
+def solve_system(system: System, opt: str | None, env: SolverEnv, *, kind: str = "prob",
                  collapse_rows: np.ndarray | None = None, collapse: bool = False,
                  initial_choice: np.ndarray | None = None,
                  layers: np.ndarray | None = None) -> NumericResult:

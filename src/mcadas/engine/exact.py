@@ -70,27 +70,20 @@ def exact_next(model, psi: np.ndarray, states: np.ndarray, opt: str | None = Non
     return out
 
 
-def exact_until(model, phi: np.ndarray, psi: np.ndarray, states: np.ndarray, *,
-                limit: int = EXACT_LIMIT) -> list[Fraction] | None:
-    """Exact ``P(phi U psi)`` on a DTMC at ``states``, or None (an MDP, or more than
-    ``limit`` undecided states reachable from them)."""
-    if model.is_mdp:
-        return None
-    no = graph.prob0(model, phi, psi)
-    yes = graph.prob1(model, phi, psi, no)
-    maybe = ~(yes | no)
-    states = np.asarray(states, np.int64)
-    # undecided states reachable from the queried ones through undecided states
+def _closure(model, maybe: np.ndarray, states: np.ndarray, limit: int) -> list[int] | None:
+    """Undecided states reachable from ``states`` through undecided states (any row), or
+    None when there are more than ``limit``."""
+    P = model.transitions
+    gs = model.group_starts
     seen = np.zeros(model.n_states, bool)
     frontier = [int(s) for s in states if maybe[s]]
-    for s in frontier:
-        seen[s] = True
-    P = model.transitions
+    seen[frontier] = True
     order = list(frontier)
     while frontier:
         nxt = []
         for s in frontier:
-            for t in P.indices[P.indptr[s]:P.indptr[s + 1]]:
+            a, b = P.indptr[gs[s]], P.indptr[gs[s + 1]]
+            for t in P.indices[a:b]:
                 if maybe[t] and not seen[t]:
                     seen[t] = True
                     nxt.append(int(t))
@@ -98,19 +91,28 @@ def exact_until(model, phi: np.ndarray, psi: np.ndarray, states: np.ndarray, *,
                     if len(order) > limit:
                         return None
         frontier = nxt
+    return order
+
+
+def _solve(model, order: list[int], rows: dict[int, int], yes: np.ndarray
+           ) -> dict[int, Fraction] | None:
+    """Exact values of the chain that plays row ``rows[s]`` in each state of ``order`` (the
+    other successors known: 1 in ``yes``, else 0): dense rational Gauss-Jordan elimination
+    of ``(I - A) x = b``.  None if the system is singular (the chain can stay forever)."""
     idx = {s: i for i, s in enumerate(order)}
     m = len(order)
-    # (I - A) x = b, dense rational Gauss-Jordan elimination
-    M = [[Fraction(0)] * m + [Fraction(0)] for _ in range(m)]
+    M = [[Fraction(0)] * (m + 1) for _ in range(m)]
     for s, i in idx.items():
         M[i][i] += 1
-        for t, q in exact_row(model, s):
+        for t, q in exact_row(model, rows[s]):
             if yes[t]:
                 M[i][m] += q
             elif t in idx:
                 M[i][idx[t]] -= q
     for c in range(m):
-        piv = next(r for r in range(c, m) if M[r][c] != 0)   # non-singular: no end comp.
+        piv = next((r for r in range(c, m) if M[r][c] != 0), None)
+        if piv is None:
+            return None
         M[c], M[piv] = M[piv], M[c]
         inv = 1 / M[c][c]
         M[c] = [v * inv for v in M[c]]
@@ -118,5 +120,68 @@ def exact_until(model, phi: np.ndarray, psi: np.ndarray, states: np.ndarray, *,
             if r != c and M[r][c] != 0:
                 f = M[r][c]
                 M[r] = [a - f * b for a, b in zip(M[r], M[c])]
-    x = {s: M[i][m] for s, i in idx.items()}
-    return [Fraction(1) if yes[s] else Fraction(0) if no[s] else x[int(s)] for s in states]
+    return {s: M[i][m] for s, i in idx.items()}
+
+
+def exact_until(model, phi: np.ndarray, psi: np.ndarray, states: np.ndarray, *,
+                opt: str | None = None, values: np.ndarray | None = None,
+                limit: int = EXACT_LIMIT, rounds: int = 20) -> list[Fraction] | None:
+    """Exact ``P(phi U psi)`` at ``states`` (Pmin/Pmax on an MDP), or None when more than
+    ``limit`` undecided states are reachable from them, or an MDP's optimum is not found.
+
+    On an MDP, policy iteration in rational arithmetic starts from the rows that are optimal
+    for the floating-point ``values`` and stops when no row improves strictly: the value of
+    a policy that satisfies the Bellman optimality equations is the optimum (Pmin: the
+    fixpoint is unique after Prob0E; Pmax: a policy's value is at most Pmax, a fixpoint at
+    least the least fixpoint Pmax)."""
+    states = np.asarray(states, np.int64)
+    if not model.is_mdp:
+        no = graph.prob0(model, phi, psi)
+        yes = graph.prob1(model, phi, psi, no)
+    elif opt == "min":
+        no = graph.prob0e(model, phi, psi)
+        yes = graph.prob1a(model, phi, psi, no)
+    elif opt == "max":
+        no = graph.prob0a(model, phi, psi)
+        yes = graph.prob1e(model, phi, psi, no)
+    else:
+        return None
+    maybe = ~(yes | no)
+    order = _closure(model, maybe, states, limit)
+    if order is None:
+        return None
+    gs = model.group_starts
+    known = np.where(yes, 1.0, 0.0)
+    if values is not None:
+        known = np.where(maybe, values, known)
+    P = model.transitions
+    rows: dict[int, int] = {}
+    for s in order:
+        r0, r1 = int(gs[s]), int(gs[s + 1])
+        q = [float(P.data[P.indptr[r]:P.indptr[r + 1]] @ known[P.indices[P.indptr[r]:
+                                                                       P.indptr[r + 1]]])
+             for r in range(r0, r1)]
+        best = max(q) if opt == "max" else min(q)
+        # among the (nearly) optimal rows prefer one that leaves the state
+        cands = [r for r, v in zip(range(r0, r1), q) if abs(v - best) <= 1e-9]
+        leaving = [r for r in cands if any(t != s for t, _ in exact_row(model, r))]
+        rows[s] = (leaving or cands)[0]
+    for _ in range(rounds):
+        x = _solve(model, order, rows, yes)
+        if x is None:
+            return None
+
+        def val(t: int) -> Fraction:
+            return Fraction(1) if yes[t] else x.get(t, Fraction(0))
+
+        changed = False
+        for s in order:
+            cur = x[s]
+            for r in range(int(gs[s]), int(gs[s + 1])):
+                v = sum((q * val(t) for t, q in exact_row(model, r)), Fraction(0))
+                if (v > cur) if opt == "max" else (v < cur) if opt == "min" else False:
+                    rows[s], cur, changed = r, v, True
+        if not changed:
+            return [Fraction(1) if yes[s] else Fraction(0) if no[s] else x[int(s)]
+                    for s in states]
+    return None

@@ -108,7 +108,7 @@ def back_reach(model, sources: np.ndarray, allowed_rows: np.ndarray | None = Non
         states = rs[rows]
         states = np.unique(states[~reached[states]])   # filter first: unique is the cost
         reached[states] = True
-        if distances:
+        if dist is not None:
             dist[states] = level
         frontier = states
     return (reached, dist) if distances else reached

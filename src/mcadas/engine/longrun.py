@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 
 from ..errors import UnsupportedError
+from ..models.model import Model
 from . import graph
 from ._common import assemble, check_mask
 from .dispatch import solve_system
-from .env import resolve_env
+from .env import SolverEnv, resolve_env
 from .result import NumericResult
 from .system import make_system
 
@@ -71,7 +73,8 @@ def _long_run(model, state_values, env):
     return (v * scale, l * scale, u * scale), out
 
 
-def steady_state_probabilities(model, phi, *, env=None) -> NumericResult:
+def steady_state_probabilities(model: Model, phi: np.ndarray, *,
+                               env: SolverEnv | None = None) -> NumericResult:
     """Long-run probability of being in ``phi`` (S=? [phi]) on a DTMC."""
     phi = check_mask(model, phi, "phi")
     (v, l, u), out = _long_run(model, phi.astype(float), env)
@@ -81,7 +84,8 @@ def steady_state_probabilities(model, phi, *, env=None) -> NumericResult:
                          f"bscc + {out.method}", out.iterations)
 
 
-def long_run_rewards(model, rewards, *, env=None) -> NumericResult:
+def long_run_rewards(model: Model, rewards: ArrayLike, *,
+                     env: SolverEnv | None = None) -> NumericResult:
     """Long-run average reward (R=? [S]) on a DTMC, per-row (= per-state) rewards."""
     (v, l, u), out = _long_run(model, np.asarray(rewards, float), env)
     return NumericResult(v, l, u, out.accuracy, f"bscc + {out.method}", out.iterations)

@@ -9,12 +9,14 @@ and returns a :class:`~mcadas.engine.result.NumericResult`.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ModelError
+from ..models.model import Model
 from ..models.scheduler import Scheduler
 from . import graph
 from ._common import assemble, check_mask, check_opt, clip01
-from .acyclic import acyclic_layers, layer_plan, layered_pass
+from .acyclic import LayerPlan, acyclic_layers, layer_plan, layered_pass
 from .dispatch import solve_system
 from .env import SolverEnv, resolve_env
 from .result import Accuracy, NumericResult
@@ -26,7 +28,7 @@ __all__ = ["until_probabilities", "reachability_probabilities", "next_probabilit
            "bounded_until_probabilities", "reachability_probabilities_many"]
 
 
-def until_probabilities(model, phi, psi, *, opt: str | None = None,
+def until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, *, opt: str | None = None,
                         env: SolverEnv | None = None, scheduler: bool = False,
                         ) -> NumericResult:
     """P(phi U psi) per state; on an MDP the min or max over schedulers.
@@ -63,6 +65,7 @@ def until_probabilities(model, phi, psi, *, opt: str | None = None,
                 out = solve_system(system, opt, env, kind="prob", layers=layers)
         if yes is None:
             yes = graph.prob1e(model, phi, psi, no)
+    assert yes is not None
     if opt != "max" or yes is not psi:
         maybe = ~(yes | no)
         system = make_system(model, maybe, yes.astype(float))
@@ -76,12 +79,13 @@ def until_probabilities(model, phi, psi, *, opt: str | None = None,
                          sched, out.notes)
 
 
-def reachability_probabilities(model, target, **kw) -> NumericResult:
+def reachability_probabilities(model: Model, target: np.ndarray, **kw) -> NumericResult:
     """P(F target): :func:`until_probabilities` with phi = true."""
     return until_probabilities(model, np.ones(model.n_states, bool), target, **kw)
 
 
-def next_probabilities(model, psi, *, opt=None, scheduler=False) -> NumericResult:
+def next_probabilities(model: Model, psi: np.ndarray, *, opt: str | None = None,
+                       scheduler: bool = False) -> NumericResult:
     """P(X psi): one step, exact."""
     opt = check_opt(model, opt)
     psi = check_mask(model, psi, "psi")
@@ -90,11 +94,12 @@ def next_probabilities(model, psi, *, opt=None, scheduler=False) -> NumericResul
     v = bell.reduce(q)
     ch = bell.argopt(q, v)
     v = np.clip(v, 0, 1)
-    return NumericResult(v, v, v, "exact", "one step", 1,
+    return NumericResult(v, v, v, Accuracy.EXACT, "one step", 1,
                          Scheduler(ch) if scheduler and model.is_mdp else None)
 
 
-def bounded_until_probabilities(model, phi, psi, k: int, *, opt=None, scheduler=False,
+def bounded_until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, k: int, *,
+                                opt: str | None = None, scheduler: bool = False,
                                 lower_steps: int = 0, env: SolverEnv | None = None,
                                 ) -> NumericResult:
     """P(phi U[lower_steps, lower_steps + k] psi): ``psi`` within ``k`` steps after
@@ -107,7 +112,7 @@ def bounded_until_probabilities(model, phi, psi, k: int, *, opt=None, scheduler=
         raise ModelError("step bound must be non-negative")
     n = model.n_states
     sched = None
-    acc, meth, iters = "exact", "bounded", k or 0
+    acc, meth, iters = Accuracy.EXACT, "bounded", k or 0
     if k is None:
         res = until_probabilities(model, phi, psi, opt=opt, env=env, scheduler=scheduler)
         y = res.values
@@ -144,13 +149,13 @@ def bounded_until_probabilities(model, phi, psi, k: int, *, opt=None, scheduler=
                 up = np.where(outside, 0.0, fbell(up))
         if scheduler and model.is_mdp:
             sched = compose_lower(model, pre, sched, lower_steps)
-        acc = "exact" if acc == "exact" else acc
     y = np.clip(y, 0, 1)
     return NumericResult(y, y if lo is None else np.clip(lo, 0, 1),
                          y if up is None else np.clip(up, 0, 1), acc, meth, iters, sched)
 
 
-def reachability_probabilities_many(model, targets, *, opt=None) -> NumericResult | None:
+def reachability_probabilities_many(model: Model, targets: ArrayLike, *,
+                                    opt: str | None = None) -> NumericResult | None:
     """P(F target_j) for several targets at once (``targets``: n x k boolean), exact, when
     the model's only cycles are self-loops (as in the ADAS models); ``None`` otherwise.
 
@@ -170,7 +175,7 @@ def reachability_probabilities_many(model, targets, *, opt=None) -> NumericResul
         layers = acyclic_layers(system)
         plan = False if layers is None else layer_plan(system, layers)
         object.__setattr__(model, "_acyclic_plan", plan)
-    if plan is False:
+    if not isinstance(plan, LayerPlan):
         return None
     X = layered_pass(plan, opt, k=k, use_b=False, targets=targets, dead_rows="zero")
     X = np.where(targets, 1.0, np.clip(X, 0.0, 1.0))

@@ -8,15 +8,17 @@ optimising scheduler (or, for R[C], where a positive-reward end component can be
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ModelError, UnknownNameError, UnsupportedError
+from ..models.model import Model
 from ..models.scheduler import Scheduler
 from . import graph
 from ._common import assemble, check_mask, check_opt
 from .dispatch import solve_system
-from .env import resolve_env
+from .env import SolverEnv, resolve_env
 from .probabilities import until_probabilities
-from .result import NumericResult
+from .result import Accuracy, NumericResult
 from .schedulers import (reward_scheduler, stay_choice_rows, step_scheduler,
                          total_max_scheduler)
 from .solvers import bounded_iterate, collapse_end_components
@@ -26,7 +28,7 @@ __all__ = ["row_rewards", "reachability_rewards", "cumulative_rewards",
            "instantaneous_rewards", "total_rewards"]
 
 
-def row_rewards(model, name: str | None = None) -> np.ndarray:
+def row_rewards(model: Model, name: str | None = None) -> np.ndarray:
     """Expected reward of each row for a reward structure (the only one if ``name`` is
     None).  Negative rewards are rejected."""
     if not model.rewards:
@@ -47,8 +49,9 @@ def row_rewards(model, name: str | None = None) -> np.ndarray:
     return r
 
 
-def reachability_rewards(model, rewards, target, *, opt=None, env=None, scheduler=False
-                         ) -> NumericResult:
+def reachability_rewards(model: Model, rewards: ArrayLike, target: np.ndarray, *,
+                         opt: str | None = None, env: SolverEnv | None = None,
+                         scheduler: bool = False) -> NumericResult:
     """Expected reward accumulated until reaching ``target`` (R[F target]).
 
     ``rewards`` is a per-row vector (see :func:`row_rewards`).  The value is infinite where
@@ -116,8 +119,8 @@ def _zero_reward_states(model, rewards, target, finite, opt, allowed):
     return undecided & ~can_pay
 
 
-def cumulative_rewards(model, rewards, k: int, *, opt=None, scheduler=False
-                       ) -> NumericResult:
+def cumulative_rewards(model: Model, rewards: ArrayLike, k: int, *, opt: str | None = None,
+                       scheduler: bool = False) -> NumericResult:
     """Expected reward collected in the first ``k`` steps (R[C<=k]); exact."""
     opt = check_opt(model, opt)
     n = model.n_states
@@ -126,11 +129,11 @@ def cumulative_rewards(model, rewards, k: int, *, opt=None, scheduler=False
                                     scheduler and model.is_mdp)
     sched = step_scheduler(model, system, decisions, k) if scheduler and model.is_mdp \
         else None
-    return NumericResult(x, x, x, "exact", "bounded", k, sched)
+    return NumericResult(x, x, x, Accuracy.EXACT, "bounded", k, sched)
 
 
-def instantaneous_rewards(model, state_rewards, k: int, *, opt=None, scheduler=False
-                          ) -> NumericResult:
+def instantaneous_rewards(model: Model, state_rewards: ArrayLike, k: int, *,
+                          opt: str | None = None, scheduler: bool = False) -> NumericResult:
     """Expected state reward at step ``k`` (R[I=k]); exact."""
     opt = check_opt(model, opt)
     n = model.n_states
@@ -139,10 +142,11 @@ def instantaneous_rewards(model, state_rewards, k: int, *, opt=None, scheduler=F
                                     scheduler and model.is_mdp)
     sched = step_scheduler(model, system, decisions, k) if scheduler and model.is_mdp \
         else None
-    return NumericResult(x, x, x, "exact", "bounded", k, sched)
+    return NumericResult(x, x, x, Accuracy.EXACT, "bounded", k, sched)
 
 
-def total_rewards(model, rewards, *, opt=None, env=None, scheduler=False) -> NumericResult:
+def total_rewards(model: Model, rewards: ArrayLike, *, opt: str | None = None,
+                  env: SolverEnv | None = None, scheduler: bool = False) -> NumericResult:
     """Expected total reward R[C] (possibly infinite)."""
     opt = check_opt(model, opt)
     rewards = np.asarray(rewards, float)
@@ -167,6 +171,7 @@ def total_rewards(model, rewards, *, opt=None, env=None, scheduler=False) -> Num
     res = reachability_rewards(model, rewards, zero, opt=opt, env=env, scheduler=scheduler)
     if scheduler and model.is_mdp and opt == "min":
         stay = stay_choice_rows(model, zero, ~positive_rows)
+        assert res.scheduler is not None
         ch = np.where(zero, stay, res.scheduler.choices)
         res = NumericResult(res.values, res.lower, res.upper, res.accuracy, res.method,
                             res.iterations, Scheduler(ch), res.notes)
@@ -191,8 +196,8 @@ def _total_rewards_max(model, rewards, env, scheduler):
     work, new_id, lab, sys_internal = collapse_end_components(system, stop_rows=True)
     out = solve_system(work, "max", env, kind="reward")
     back = (lambda v: v) if lab is None else (lambda v: v[new_id])
-    res = NumericResult(back(out.values), back(out.lower), back(out.upper), out.accuracy, out.method,
-                   out.iterations, None, out.notes)
+    res = NumericResult(back(out.values), back(out.lower), back(out.upper), out.accuracy,
+                        out.method, out.iterations, None, out.notes)
     values, lower, upper = assemble(model, maybe, np.zeros(n), res)
     values[inf] = lower[inf] = upper[inf] = np.inf
     sched = None

@@ -103,14 +103,14 @@ class ModelBuilder:
                 for k in vals:
                     if k not in names:
                         names.append(k)
-            cols = {}
+            var_cols: dict[str, np.ndarray] = {}
             for k in names:
                 missing = [s for s in range(n) if k not in self._variables.get(s, {})]
                 if missing:
                     raise ModelError(f"variable {k!r} has no value in state {missing[0]}",
                                      state=missing[0])
-                cols[k] = np.array([self._variables[s][k] for s in range(n)])
-            valuations = Valuations(tuple(names), cols)
+                var_cols[k] = np.array([self._variables[s][k] for s in range(n)])
+            valuations = Valuations(tuple(names), var_cols)
         if self.kind == "dtmc":
             e = np.array(self._dtmc_edges, dtype=float).reshape(-1, 3)
             rewards = {k: RewardModel(state=_vec(v, n)) for k, v in self._state_rewards.items()}

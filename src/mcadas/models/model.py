@@ -409,7 +409,7 @@ class Model:
                              f"small models (max_states={max_states})")
         g = nx.MultiDiGraph()
         for s in range(self.n_states):
-            attrs = {"labels": [k for k, m in self.labels.items() if m[s]]}
+            attrs: dict[str, object] = {"labels": [k for k, m in self.labels.items() if m[s]]}
             if self.valuations is not None:
                 attrs.update(self.valuations.row(s))
             g.add_node(s, **attrs)

@@ -74,7 +74,8 @@ class Node:
     _prec = _P_ATOM
 
     def __repr__(self) -> str:  # compact but unambiguous
-        args = ", ".join(f"{f.name}={getattr(self, f.name)!r}" for f in dataclasses.fields(self))
+        args = ", ".join(f"{f.name}={getattr(self, f.name)!r}"
+                         for f in dataclasses.fields(self))  # type: ignore[arg-type]
         return f"{type(self).__name__}({args})"
 
 
@@ -572,11 +573,11 @@ def literal(value: object) -> Expr:
         v = int(value)
         return Neg(IntLiteral(-v)) if v < 0 else IntLiteral(v)
     if isinstance(value, numbers.Real):
-        v = float(value)
-        if v != v or v in (float("inf"), float("-inf")):
-            raise ValueError(f"cannot write {v} as a PCTL literal")
-        return Neg(RealLiteral(-v)) if v < 0 or (v == 0 and str(v).startswith("-")) \
-            else RealLiteral(v)
+        x = float(value)
+        if x != x or x in (float("inf"), float("-inf")):
+            raise ValueError(f"cannot write {x} as a PCTL literal")
+        return Neg(RealLiteral(-x)) if x < 0 or (x == 0 and str(x).startswith("-")) \
+            else RealLiteral(x)
     raise TypeError(f"cannot make a PCTL literal of {value!r}")
 
 
@@ -632,8 +633,8 @@ def substitute(node: Node, mapping: Mapping[str, Node | object], *, labels: bool
     kind = Label if labels else Ident
 
     def go(n: Node) -> Node:
-        if type(n) is kind and n.name in repl:  # type: ignore[attr-defined]
-            return repl[n.name]  # type: ignore[attr-defined]
+        if type(n) is kind and n.name in repl:
+            return repl[n.name]
         return _map_children(n, go)
 
     return go(node)

@@ -24,6 +24,7 @@ from ..errors import PropertyError, UndecidedError, UnsupportedError
 from ..results import CheckResult
 from . import ast as A
 from .expr import evaluate, evaluate_constant
+from .multi import check_multi
 from .objectives import path_objective as _path_objective
 from .objectives import step_window as _step_window
 from .objectives import steps as _steps
@@ -57,6 +58,7 @@ class Checker:
         self._provenance = []
         model = self.model
         init = model.initial_states
+        value: object
         if isinstance(node, (A.Multi, A.MultiLex)):
             raise UnsupportedError(f"{type(node).__name__.lower()}(...) has no per-state "
                                    f"values: check it with Checker.check or mcadas.check")
@@ -92,7 +94,6 @@ class Checker:
             from .lexicographic import check_multilex
             return check_multilex(self, node, text)
         if isinstance(node, A.Multi):
-            from .multi import check_multi
             return check_multi(self, node, text)
         r, value = self.evaluate(node)
         return CheckResult.from_numeric(text if text is not None else str(node), r, value,
@@ -101,8 +102,9 @@ class Checker:
                                         time_s=time.perf_counter() - t0,
                                         value_bounds=self.last_value_bounds)
 
-    def evaluate_many(self, nodes, *, errors: str = "raise") -> list:
-        """:meth:`evaluate` for several properties: ``(result, value, seconds)`` per node.
+    def evaluate_many(self, nodes, *, errors: str = "raise", texts=None) -> list:
+        """:meth:`evaluate` for several properties: ``(result, value, seconds)`` per node
+        (a ``multi(...)`` query gives its CheckResult, named by ``texts``).
 
         Plain reachability queries ``P=? [F phi]`` with the same min/max are answered
         together by one batched backward pass when the model's only cycles are self-loops
@@ -142,12 +144,15 @@ class Checker:
             for j, i in enumerate(idx):
                 v = r.values[:, j]
                 iv = v[init]
-                value = float(iv[0]) if iv.size == 1 else (float(iv.min()), float(iv.max()))
-                out[i] = (r.replace(values=v, lower=v, upper=v), value, dt, None)
+                val = float(iv[0]) if iv.size == 1 else (float(iv.min()), float(iv.max()))
+                out[i] = (r.replace(values=v, lower=v, upper=v), val, dt, None)
         for i, node in enumerate(nodes):
             if out[i] is None:
                 t0 = time.perf_counter()
                 try:
+                    if isinstance(node, (A.Multi, A.MultiLex)):   # a CheckResult of its own
+                        out[i] = self.check(node, None if texts is None else texts[i])
+                        continue
                     r, value = self.evaluate(node)
                     out[i] = (r, value, time.perf_counter() - t0, self.last_value_bounds)
                 except Exception as e:  # noqa: BLE001
@@ -160,10 +165,11 @@ class Checker:
         """:meth:`evaluate_many` as :class:`~mcadas.results.CheckResult` objects."""
         texts = list(texts) if texts is not None else [str(n) for n in nodes]
         model = self.model
-        return [o if isinstance(o, BaseException) else CheckResult.from_numeric(
+        return [o if isinstance(o, (Exception, CheckResult)) else CheckResult.from_numeric(
                     t, o[0], o[1], states=model.n_states,
                     initial_states=model.initial_states, time_s=o[2], value_bounds=o[3])
-                for t, o in zip(texts, self.evaluate_many(nodes, errors=errors))]
+                for t, o in zip(texts, self.evaluate_many(nodes, errors=errors,
+                                                          texts=texts))]
 
     # -------------------------------------------------------------- dispatch
     def _values(self, node: A.Expr, top: bool = False) -> NumericResult:
@@ -325,8 +331,8 @@ def _compare(vals: NumericResult, bound: A.Bound, checker: Checker, *,
             raise UndecidedError(
                 f"{what} is undecided at state {s}: the value {float(v[s])!r} lies within "
                 f"its error bound [{float(lo[s])!r}, {float(up[s])!r}] of the threshold {p} "
-                f"and exact arithmetic does not cover it (X, and unbounded U/F/G/W/R on "
-                f"DTMCs with at most {EXACT_LIMIT} undecided states)"
+                f"and exact arithmetic does not cover it (it covers X, and unbounded "
+                f"U/F/G/W/R with at most {EXACT_LIMIT} undecided states)"
                 + (f"; {states.size} such states" if states.size > 1 else ""),
                 state=s, value=float(v[s]), threshold=float(p))
         q = exact_probability(p)
@@ -338,7 +344,7 @@ def _compare(vals: NumericResult, bound: A.Bound, checker: Checker, *,
                          iterations=vals.iterations, scheduler=vals.scheduler, notes=notes)
 
 
-def _exact_path(path, opt, checker: Checker, states: np.ndarray):
+def _exact_path(path, opt, checker: Checker, states: np.ndarray, values: np.ndarray):
     """Exact values of a probability path formula at ``states`` (None if not covered)."""
     model = checker.model
     n_prov = len(checker._provenance)
@@ -346,22 +352,27 @@ def _exact_path(path, opt, checker: Checker, states: np.ndarray):
     try:
         if isinstance(path, A.Next):
             return exact_next(model, checker._mask(path.operand), states, opt)
-        if model.is_mdp or getattr(path, "bound", None) is not None:
+        if getattr(path, "bound", None) is not None:
             return None
         if isinstance(path, A.Eventually):
-            return exact_until(model, true, checker._mask(path.operand), states)
+            return exact_until(model, true, checker._mask(path.operand), states, opt=opt,
+                               values=values)
         if isinstance(path, A.Until):
             return exact_until(model, checker._mask(path.left), checker._mask(path.right),
-                               states)
+                               states, opt=opt, values=values)
+        # the duals: opposite optimisation, values 1 - x
+        flip = _flip(opt)
         dual = None
+        comp = 1.0 - values
         if isinstance(path, A.Globally):
-            dual = exact_until(model, true, ~checker._mask(path.operand), states)
+            dual = exact_until(model, true, ~checker._mask(path.operand), states, opt=flip,
+                               values=comp)
         elif isinstance(path, A.WeakUntil):
             a, b = checker._mask(path.left), checker._mask(path.right)
-            dual = exact_until(model, a & ~b, ~a & ~b, states)
+            dual = exact_until(model, a & ~b, ~a & ~b, states, opt=flip, values=comp)
         elif isinstance(path, A.Release):
             a, b = checker._mask(path.left), checker._mask(path.right)
-            dual = exact_until(model, ~a, ~b, states)
+            dual = exact_until(model, ~a, ~b, states, opt=flip, values=comp)
         return None if dual is None else [1 - x for x in dual]
     finally:
         # masks re-evaluated here must not count twice in the provenance
@@ -382,7 +393,8 @@ def _(node: A.ProbOp, checker: Checker) -> NumericResult:
     vals = _path_probabilities(node.path, opt, checker)
     if node.bound is not None:
         return _compare(vals, node.bound, checker, probability=True, node=node,
-                        exact=lambda states: _exact_path(node.path, opt, checker, states))
+                        exact=lambda states: _exact_path(node.path, opt, checker, states,
+                                                         vals.values))
     return vals
 
 
@@ -406,6 +418,7 @@ def _(node: A.RewardOp, checker: Checker) -> NumericResult:
     env = checker.env
     sched = checker.want_scheduler and model.is_mdp
     path = node.path
+    state_rew: np.ndarray | None
     if node.steps:
         rew = np.ones(model.n_choices)
         state_rew = np.ones(model.n_states)

@@ -120,31 +120,30 @@ def _need(v: np.ndarray, kind: str, node: A.Node, what: str) -> np.ndarray:
 
 
 def _eval(node: A.Node, env: _Env) -> np.ndarray:
-    t = type(node)
-    if t is A.BoolLiteral:
+    if type(node) is A.BoolLiteral:
         return np.asarray(bool(node.value))
-    if t is A.IntLiteral:
+    if type(node) is A.IntLiteral:
         return np.asarray(int(node.value), dtype=np.int64)
-    if t is A.RealLiteral:
+    if type(node) is A.RealLiteral:
         return np.asarray(float(node.value), dtype=np.float64)
-    if t is A.Ident:
+    if type(node) is A.Ident:
         return env.ident(node.name)
-    if t is A.Label:
+    if type(node) is A.Label:
         return env.label(node.name)
-    if t is A.Not:
+    if type(node) is A.Not:
         return ~_need(_eval(node.operand, env), "bool", node.operand, "!")
-    if t is A.Neg:
+    if type(node) is A.Neg:
         return -_need(_eval(node.operand, env), "num", node.operand, "unary -")
-    if t is A.BinOp:
+    if type(node) is A.BinOp:
         return _binop(node, env)
-    if t is A.Ite:
+    if type(node) is A.Ite:
         c = _need(_eval(node.cond, env), "bool", node.cond, "the condition of c ? a : b")
         a, b = _eval(node.then, env), _eval(node.orelse, env)
         if (_kind(a) == "bool") != (_kind(b) == "bool"):
             raise PropertyError(f"type error: the branches of '{_describe(node)}' mix a "
                                 f"boolean and a number")
         return np.where(c, a, b)
-    if t is A.Func:
+    if type(node) is A.Func:
         return _func(node, env)
     if isinstance(node, (A.ProbOp, A.RewardOp, A.SteadyOp, A.Filter, A.Multi)):
         if env.model is None:
@@ -214,7 +213,9 @@ def _func(node: A.Func, env: _Env) -> np.ndarray:
         x = args[0]
         if _kind(x) == "int":
             return x
-        f = {"floor": np.floor, "ceil": np.ceil, "round": lambda v: np.floor(v + 0.5)}[name]
+        fns: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+            "floor": np.floor, "ceil": np.ceil, "round": lambda v: np.floor(v + 0.5)}
+        f = fns[name]
         r = f(x)
         if not np.isfinite(r).all():
             raise PropertyError(f"{name}(...) of a non-finite value in '{_describe(node)}'")

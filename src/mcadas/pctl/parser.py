@@ -463,8 +463,9 @@ def _hint(text: str, pos: int, tok: str, expected: set[str]) -> str | None:
 
 
 def _syntax_error(text: str, e: UnexpectedInput, where: str) -> PropertySyntaxError:
-    line = getattr(e, "line", None)
-    col = getattr(e, "column", None)
+    line: int | None = getattr(e, "line", None)
+    col: int | None = getattr(e, "column", None)
+    pos: int
     if isinstance(e, UnexpectedEOF) or (isinstance(e, UnexpectedToken) and e.token.type == "$END"):
         lines = text.splitlines() or [""]
         line = len(lines)
@@ -473,11 +474,12 @@ def _syntax_error(text: str, e: UnexpectedInput, where: str) -> PropertySyntaxEr
         expected = set(getattr(e, "expected", set()) or set())
         pos = len(text.rstrip())
     elif isinstance(e, UnexpectedCharacters):
-        pos = e.pos_in_stream
+        pos = e.pos_in_stream if e.pos_in_stream is not None else 0
         offending = repr(text[pos]) if pos < len(text) else "end of input"
         tokname = "CHAR"
         expected = set(e.allowed or set())
     else:
+        assert isinstance(e, UnexpectedToken), type(e)
         tok = e.token
         pos = tok.start_pos if tok.start_pos is not None else 0
         offending = repr(str(tok))
@@ -511,10 +513,11 @@ def _syntax_error(text: str, e: UnexpectedInput, where: str) -> PropertySyntaxEr
     return err
 
 
-def _invalid_error(text: str, inv: _Invalid, where: str) -> PropertyError:
+def _invalid_error(text: str, inv: _Invalid, where: str) -> PropertyError | UnsupportedError:
     tok = inv.token
     loc = where
-    line = col = None
+    line: int | None = None
+    col: int | None = None
     if tok is not None and getattr(tok, "line", None):
         line, col = tok.line, tok.column
         loc += (f", line {line}" if text.strip().count("\n") else "") + f", column {col}"

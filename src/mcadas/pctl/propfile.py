@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, cast
 
 import numpy as np
 
@@ -67,8 +67,8 @@ class PropertyFile:
         lab = {k: substitute(v, mapping) for k, v in self.labels.items()} if labels else {}
 
         def fix(node: Expr) -> Expr:
-            node = substitute(node, mapping)
-            return substitute(node, lab, labels=True) if lab else node
+            out = substitute(node, mapping)
+            return cast(Expr, substitute(out, lab, labels=True) if lab else out)
 
         props = [dataclasses.replace(p, node=fix(p.node)) for p in self.properties]
         return PropertyFile(props, dict(self.constants), dict(self.labels),

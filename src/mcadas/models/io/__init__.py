@@ -17,7 +17,9 @@ The format is inferred from the file extension:
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import Any
 
 from ...errors import UserError
 from ..model import DEFAULT_ROW_TOLERANCE, Model
@@ -51,8 +53,10 @@ def format_of(path) -> str:
                         f"expected one of {', '.join(FORMATS)}") from None
 
 
-def load_model(path, *, labels=None, states=None, state_rewards=None,
-               transition_rewards=None, fix_deadlocks: bool = True,
+def load_model(path: str | os.PathLike[str], *, labels: str | os.PathLike[str] | None = None,
+               states: str | os.PathLike[str] | None = None,
+               state_rewards: Any = None, transition_rewards: Any = None,
+               fix_deadlocks: bool = True,
                row_tolerance: float = DEFAULT_ROW_TOLERANCE) -> Model:
     """Load a DTMC or MDP, choosing the reader by extension.
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -281,8 +282,8 @@ def read_drn(path, *, fix_deadlocks: bool = True,
 def _header(data: bytes, p: str):
     pos = 0
     line = 1
-    hdr = {"type": None, "value_type": "double", "reward_models": [], "nr_states": None,
-           "nr_choices": None}
+    hdr: dict[str, Any] = {"type": None, "value_type": "double", "reward_models": [],
+                           "nr_states": None, "nr_choices": None}
     pending = None
     while True:
         if pos >= len(data):
@@ -427,7 +428,8 @@ def _valuations(body: bytes, starts, ends, typ, n) -> Valuations | None:
     if not (k == k[0]).all():
         return None
     tok = np.strings.strip(np.array("&".join(arr.tolist()).split("&"))).reshape(n, -1)
-    names, cols = [], {}
+    names: list[str] = []
+    cols: dict[str, np.ndarray] = {}
     for j in range(tok.shape[1]):
         col = tok[:, j]
         if (np.strings.find(col, "=") >= 0).all():
@@ -528,6 +530,7 @@ def _drn_text(model: Model) -> str:
                                 rew_strings(svec, n), lab.tolist()))
     if hv:
         v = model.valuations
+        assert v is not None
         parts = []
         for nm in v.names:
             c = v[nm]

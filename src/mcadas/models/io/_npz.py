@@ -184,6 +184,7 @@ def _from_arrays(z, p, fix_deadlocks, tol) -> Model:
         raw = z["action_labels"]
         act = raw.astype(object)
         act[raw == ""] = None
+    m: Model
     try:
         if interval:
             from ..interval import IntervalDtmc, IntervalMdp

@@ -6,6 +6,7 @@ naming the file and line.
 
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -250,9 +251,9 @@ def _read_tra(path: Path, tol: float) -> dict:
             r2 = order[dup + 1]
             r1 = order[dup]
             k = int(np.argmin(np.maximum(r1, r2)))
-            first, second = sorted((int(r1[k]), int(r2[k])))
+            earlier, second = sorted((int(r1[k]), int(r2[k])))
             rows.fail(second, f"duplicate transition {_trans_str(kind, rows, second)} "
-                              f"(first given on line {int(rows.line_of_row[first])})")
+                              f"(first given on line {int(rows.line_of_row[earlier])})")
     sums = np.bincount(row, weights=prob, minlength=R)
     has = np.bincount(row, minlength=R) > 0
     off = has & (np.abs(sums - 1.0) > tol)
@@ -387,7 +388,8 @@ def _read_storm_lab(data: bytes, p: str, n: int) -> dict[str, np.ndarray]:
     txt = re.sub(rb"(?<![\w.])[A-Za-z_][^\s]*", sub, body)
     if bad:
         line = first + body[:bad[0]].count(b"\n")
-        tok = re.match(rb"\S+", body[bad[0]:]).group(0).decode()
+        m = re.match(rb"\S+", body[bad[0]:])
+        tok = m.group(0).decode() if m else "?"
         raise FormatError(f"unknown label {tok!r}; declared labels are {', '.join(names)}",
                           path=p, line=line)
     rows = parse_rows(txt, path=p, first_line=first, ncols=tuple(range(1, len(names) + 2)),
@@ -607,11 +609,9 @@ def _prism_items(model: Model, tra: Path):
             raise UserError(f"reward structure name {name!r} cannot be used in a file name")
         stem = _rew_stem(tra, name)
         if rm.state is not None:
-            items.append((tra.parent / f"{stem}.srew",
-                          lambda f, rm=rm: _write_srew(model, rm, f)))
+            items.append((tra.parent / f"{stem}.srew", functools.partial(_write_srew, model, rm)))
         if rm.action is not None:
-            items.append((tra.parent / f"{stem}.trew",
-                          lambda f, rm=rm: _write_trew(model, rm, f)))
+            items.append((tra.parent / f"{stem}.trew", functools.partial(_write_trew, model, rm)))
     return items
 
 
@@ -700,6 +700,7 @@ def _write_lab(model: Model, f):
 
 def _write_sta(model: Model, f):
     v = model.valuations
+    assert v is not None
     f.write(("(" + ",".join(v.names) + ")\n").encode())
     cols = []
     for nm in v.names:
@@ -710,12 +711,14 @@ def _write_sta(model: Model, f):
 
 
 def _write_srew(model: Model, rm: RewardModel, f):
+    assert rm.state is not None
     s = np.flatnonzero(rm.state)
     f.write(f"{model.n_states} {len(s)}\n".encode())
     _fmt_lines(f, "{} {!r}\n", s, rm.state[s])
 
 
 def _write_trew(model: Model, rm: RewardModel, f):
+    assert rm.action is not None
     P = model.transitions
     R = model.n_choices
     rows = np.repeat(np.arange(R), np.diff(P.indptr))
