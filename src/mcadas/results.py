@@ -143,7 +143,8 @@ class CheckResult:
                 "iterations": int(self.iterations), "states": int(self.states),
                 "time_s": round(float(self.time_s), 6),
                 **({"notes": list(self.notes)} if self.notes else {}),
-                **({"pareto": self.pareto.tolist(), "outer": self.outer.tolist()}
+                **({"pareto": self.pareto.tolist(),
+                    "outer": None if self.outer is None else self.outer.tolist()}
                    if self.pareto is not None else {}),
                 **({"error": float(self.error)} if self.error is not None else {})}
 
