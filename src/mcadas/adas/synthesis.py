@@ -385,7 +385,8 @@ class CaseStudy:
 
     def _repr_html_(self) -> str:
         rows = [["scenario", str(self.scenario)],
-                ["human alone", self.synthesis.human_result.summary()],
+                ["human alone", self.synthesis.human_result.summary()
+                 if self.synthesis.human_result is not None else "-"],
                 ["with the ADAS", self.synthesis.result.summary()],
                 ["published", ", ".join(f"{k} {v}" for k, v in self.published.items())],
                 ["sampled runs (human)", f"{self.human_runs.n_runs}, crash rate "

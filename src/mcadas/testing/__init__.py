@@ -126,7 +126,8 @@ def _num(v) -> str:
 def _value_text(r: CheckResult) -> str:
     v = r.value
     if isinstance(v, tuple):
-        return f"[{_num(v[0])}, {_num(v[1])}] over {len(r.initial_states)} initial states"
+        n = 0 if r.initial_states is None else len(r.initial_states)
+        return f"[{_num(v[0])}, {_num(v[1])}] over {n} initial states"
     return _num(v)
 
 
