@@ -475,7 +475,8 @@ def _human_rules(scenario, tables, *, end_absorbing=False, lc_decimals=2,
                                f"got {type(scenario).__name__}")
     _check_tables(tables)
     _check_decimals(lc_decimals)
-    return _Rules(driver=scenario.driver, v0=scenario.v0, v1=scenario.v1, x1=scenario.x1,
+    return _Rules(driver=cast(int, scenario.driver), v0=scenario.v0, v1=scenario.v1,
+                  x1=scenario.x1,
                   length=scenario.length, horizon=scenario.horizon_for("human"),
                   control=_human_control(tables), acc=tables.acc, dm=tables.dm,
                   dm_at_end=not end_absorbing, lc_decimals=lc_decimals,
