@@ -28,14 +28,15 @@ from .results import CheckResult
 __all__ = ["check", "check_all", "check_many", "load_model", "example_path", "parse_prism"]
 
 
-def parse_prism(text: str, *, source: str = "model"):
+def parse_prism(text: str, *, source: str = "model") -> Any:
     """Parse PRISM-language text into a :class:`mcadas.prism.Program` (see
     :func:`mcadas.prism.parse_prism`)."""
     from .prism import parse_prism as _parse
     return _parse(text, source=source)
 
 
-def load_model(path, *, constants: dict | None = None, **kw):
+def load_model(path: str | os.PathLike[str], *, constants: dict | None = None,
+               **kw: Any) -> Any:
     """Load a model file: PRISM language (``.prism``, ``.pm``, ``.nm``, built natively with
     ``constants``), ``.npz``, PRISM explicit ``.tra`` or Storm ``.drn``.
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import operator
 import time
-from functools import singledispatch
+from functools import partial, singledispatch
 from typing import Callable
 
 import numpy as np
@@ -295,7 +295,8 @@ _CMP = {"<": (np.less, operator.lt), "<=": (np.less_equal, operator.le),
 
 def _compare(vals: NumericResult, bound: A.Bound, checker: Checker, *,
              probability: bool = False, node: A.Expr | None = None,
-             exact: Callable[[np.ndarray], list | None] | None = None) -> NumericResult:
+             exact: Callable[[np.ndarray], list | None] | None = None,
+             rounding: bool = True) -> NumericResult:
     """The truth of ``value op p`` per state, never decided by rounding: where the value
     lies within its error bound of ``p`` (``[lower, upper]``, widened by the rounding of a
     direct method) the state's value is recomputed in rational arithmetic by ``exact``
@@ -309,7 +310,13 @@ def _compare(vals: NumericResult, bound: A.Bound, checker: Checker, *,
     v = vals.values
     res = cmp(v, p)
     notes = vals.notes
-    if vals.accuracy == Accuracy.ESTIMATED:
+    if vals.accuracy == Accuracy.ESTIMATED or not rounding:
+        # estimates carry no bounds; interval (robust) models have no exact resolver yet, so
+        # their comparisons stay as before: by the value, with a note near the threshold
+        if not rounding and (cmp(vals.lower, p) != cmp(vals.upper, p)).any():
+            k = int(np.count_nonzero(cmp(vals.lower, p) != cmp(vals.upper, p)))
+            notes = notes + (f"{k} state(s) have values within numerical error of the bound "
+                             f"{p}",)
         return NumericResult(res, accuracy=vals.accuracy, method=vals.method,
                              iterations=vals.iterations, scheduler=vals.scheduler,
                              notes=notes)
@@ -546,13 +553,27 @@ def _conditional(path: A.Conditional, opt, checker: Checker) -> NumericResult:
     return out
 
 
+class _ValuesAdapter:
+    """What :mod:`mcadas.pctl.robust` expects of ``Values``: ``Values(mask, ...)`` builds a
+    :class:`NumericResult`, ``Values.of(result)`` takes the engine's as it is."""
+
+    def __call__(self, *args, **kw) -> NumericResult:
+        return NumericResult(*args, **kw)
+
+    @staticmethod
+    def of(result: NumericResult) -> NumericResult:
+        return result
+
+
 def _robust(node, checker):
     """P and R on interval models (:mod:`mcadas.pctl.robust`), with this module's helpers."""
     from types import SimpleNamespace
 
     from .robust import robust_operator
 
-    h = SimpleNamespace(Values=_Values, compare=_compare, step_window=_step_window, dual=_dual,
+    h = SimpleNamespace(Values=_ValuesAdapter(), compare=partial(_compare, rounding=False),
+                        step_window=_step_window,
+                        dual=_dual,
                         reward_name=_reward_name, steps=_steps)
     return robust_operator(node, checker, h)
 
