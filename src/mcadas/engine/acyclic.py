@@ -128,7 +128,7 @@ def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
             red = val[first]
             red[np.isinf(red0)] = 0.0
             x[states] = red
-            if choices:
+            if choice is not None:
                 choice[states] = plan.order[a + first] - plan.gs[states]
             continue
         if reduce is None:
