@@ -45,6 +45,8 @@ SAMPLES = {
     A.SteadyOp: ('S=? ["six"]', 1 / 6),
     A.Filter: ('filter(max, P=? [F "six"], "done")', 1.0),
     A.Multi: ('multi(P>=0.1 [F "six"], P>=0.1 [F "done"])', True),
+    # lexicographic: its values are tested with the lexicographic engine; here: handled
+    A.MultiLex: ('multilex(Pmax=? [F "six"], Pmax=? [F "done"])', None),
     A.Next: ('P=? [X s=1]', 0.5),
     A.Eventually: ('P=? [F "six"]', 1 / 6),
     A.Globally: ('P=? [G !"six"]', 5 / 6),
@@ -78,6 +80,9 @@ def test_every_node_type_is_checked(typ):
         assert r.value is True
         return
     r = mcadas.check(model, text)
+    if expected is None:
+        assert r.value is not None and r.property
+        return
     if isinstance(expected, bool):
         assert r.value is expected
     else:
