@@ -336,7 +336,7 @@ class MemoryPolicy:
     condition open``.  ``scheduler`` is the :class:`~mcadas.models.scheduler.MemoryScheduler`
     of a :class:`~mcadas.results.CheckResult`; every memory state it lists is reachable."""
 
-    model: object
+    model: Mdp
     scheduler: MemoryScheduler
     property: str = ""
 
@@ -365,7 +365,7 @@ class MemoryPolicy:
 
     def expected_visits(self) -> np.ndarray:
         """Expected visits per run of each memory state (0 for absorbing ones)."""
-        C = self.scheduler.chain.tocsr()
+        C = self.scheduler.chain.tocsr()  # type: ignore[attr-defined]  # a scipy matrix
         n = C.shape[0]
         absorbing = np.isclose(C.diagonal(), 1.0)
         tr = np.flatnonzero(~absorbing)
@@ -391,7 +391,7 @@ class MemoryPolicy:
         ds = self.decision_states()
         visits = self.expected_visits()
         acts = self.actions
-        out = {}
+        out: dict = {}
         for i in ds:
             a = str(acts[i])
             d = out.setdefault(a, {"action": a, "kind": intervention_kind(a), "states": 0,
