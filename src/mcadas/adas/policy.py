@@ -336,7 +336,7 @@ class MemoryPolicy:
     condition open``.  ``scheduler`` is the :class:`~mcadas.models.scheduler.MemoryScheduler`
     of a :class:`~mcadas.results.CheckResult`; every memory state it lists is reachable."""
 
-    model: Mdp
+    model: object
     scheduler: MemoryScheduler
     property: str = ""
 
