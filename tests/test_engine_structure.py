@@ -213,20 +213,21 @@ def test_check_result_is_built_from_the_one_numeric_result():
 
 
 def test_policy_iteration_honours_max_iterations():
+    from mcadas.engine.solvers import policy_iteration
     from mcadas.errors import NotConvergedError
-    # Pmin: the proper initial policy plays a (0.5 + 0.25 x); b (1/3 + x/3) is optimal with
-    # x = 1/2, so policy iteration needs two evaluations
+    # Pmin: starting from a (0.5 + 0.25 x), b (1/3 + x/3) is optimal with x = 1/2, so policy
+    # iteration needs two evaluations
     b, m = _mdp({"s0": [("a", {"s1": 0.5, "goal": 0.5}), ("b", {"s1": 2 / 3, "goal": 1 / 3})],
                  "s1": [("c", {"s0": 0.5, "fail": 0.5})],
                  "goal": [("g", {"goal": 1})], "fail": [("f", {"fail": 1})]})
-    target = np.zeros(m.n_states, bool)
-    target[b.state("goal")] = True
-    true = np.ones(m.n_states, bool)
+    maybe = np.zeros(m.n_states, bool)
+    maybe[[b.state("s0"), b.state("s1")]] = True
+    known = np.zeros(m.n_states)
+    known[b.state("goal")] = 1.0
+    system = make_system(m, maybe, known)
+    start = np.zeros(system.m, np.int64)          # row a in s0, c in s1
     with pytest.raises(NotConvergedError, match="policy iteration did not stabilise in 1 ") as e:
-        until_probabilities(m, true, target, opt="min",
-                            env=SolverEnv(method="policy", max_iterations=1))
+        policy_iteration(system, "min", start, SolverEnv(max_iterations=1))
     assert e.value.iterations == 1
-    r = until_probabilities(m, true, target, opt="min",
-                            env=SolverEnv(method="policy", max_iterations=2))
-    assert r.values[b.state("s0")] == pytest.approx(0.5, abs=1e-9)
-    assert r.iterations == 2
+    x, choice, it = policy_iteration(system, "min", start, SolverEnv(max_iterations=2))
+    assert it == 2 and x[list(system.states).index(b.state("s0"))] == pytest.approx(0.5)
