@@ -135,7 +135,8 @@ def test_evaluate_names_its_phases(monkeypatch, capsys, tmp_path):
     monkeypatch.setattr(P, "LOG_INTERVAL", 0.0)
     t = constant_tables(gains=3, crash=0.2, dx=150, vf=30, dt=6, acc=0, p1=0.5, p2=0.5)
     evaluate(tmp_path, tables=t, workers=1, n_random=1, seed=1,
-             grid=("2", "30", "20", "40"), figures=False, progress="log")
+             grid=("2", "30", "20", "40"), figures=False, progress="log",
+             liveness=False)      # Case Study 2 (48 scenarios) is not this test's subject
     err = capsys.readouterr().err
     assert "grid (phase 1 of 2): 1/1 scenarios (100%)" in err
     assert "random (phase 2 of 2): 3/3 scenarios (100%)" in err
