@@ -12,7 +12,6 @@ import json
 import math
 import re
 import sys
-from fractions import Fraction
 
 import pytest
 
@@ -21,6 +20,7 @@ from mcadas.errors import UnsupportedError
 from mcadas.pctl import ast as A
 from mcadas.pctl.parser import parse_properties
 
+from qvbs_util import value_of
 from storm_util import QVBS, storm_program, storm_program_to_drn
 
 stormpy = pytest.importorskip("stormpy")
@@ -53,20 +53,6 @@ INSTANCES = [
 RTOL = 1e-6
 
 
-def _value(v):
-    if isinstance(v, dict):
-        if "num" in v and "den" in v:
-            return float(Fraction(int(v["num"]), int(v["den"])))
-        return float(v["approx"])
-    if isinstance(v, bool):
-        return v
-    if isinstance(v, str):
-        if v in ("∞", "inf", "Infinity"):
-            return math.inf
-        return float(v)
-    return float(v)
-
-
 def _results(bench, model_file, params):
     """{property name: expected value} for the instance from index.json."""
     sys.set_int_max_str_digits(0)
@@ -77,7 +63,7 @@ def _results(bench, model_file, params):
         for inst in f.get("open-parameter-values", []):
             vals = {v["name"]: v["value"] for v in inst.get("values", [])}
             if vals == params:
-                return {r["property"]: _value(r["value"]) for r in inst.get("results", [])}
+                return {r["property"]: value_of(r["value"]) for r in inst.get("results", [])}
     raise LookupError(f"no results for {bench}/{model_file} {params}")
 
 
