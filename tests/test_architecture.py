@@ -45,7 +45,7 @@ ALLOWED = {
     "mcadas.models": {"mcadas.models", "mcadas.errors", "mcadas._display", "mcadas._atomic"},
     "mcadas.engine": {"mcadas.engine", "mcadas.models", "mcadas.errors"},
     "mcadas.pctl": {"mcadas.pctl", "mcadas.engine", "mcadas.models", "mcadas.errors",
-                    "mcadas.results"},
+                    "mcadas.results", "mcadas._atomic"},   # _atomic: the parser generator
     "mcadas.results": {"mcadas.results", "mcadas._display", "mcadas._atomic", "mcadas.errors"},
     "mcadas._display": {"mcadas.errors"},
     # assertions for users' test suites: the facade and the language, never the domain

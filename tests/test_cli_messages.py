@@ -190,6 +190,8 @@ BUILTINS = {"ValueError", "TypeError", "KeyError", "IndexError", "RuntimeError",
             "LookupError", "AttributeError", "Exception"}
 #: modules whose raises other engineers own in this round (engine split, AST checks)
 OWNED_ELSEWHERE = ("engine/", "pctl/ast.py")
+#: generated from grammar.lark by Lark's standalone generator (Lark's own code, not edited)
+GENERATED = ("pctl/_lark_parser.py",)
 
 
 def _raises_outside_protocol_methods(tree):
@@ -208,7 +210,7 @@ def test_no_bare_builtin_raises_outside_the_error_tree():
     offenders = []
     for path in sorted(SRC.rglob("*.py")):
         rel = path.relative_to(SRC).as_posix()
-        if rel.startswith(OWNED_ELSEWHERE):
+        if rel.startswith(OWNED_ELSEWHERE) or rel in GENERATED:
             continue
         for node in _raises_outside_protocol_methods(ast.parse(path.read_text("utf-8"))):
             if isinstance(node.exc, ast.Call):
