@@ -456,21 +456,26 @@ def spot_rows(shared_dir):
     return _spot(adas + human), box
 
 
+def _assert_grid_row(got, s, r):
+    """The human's crash probability and model size, the ADAS Pmin and the ADAS liveness
+    at t<16 of scenario ``s`` equal the published grid row ``r``."""
+    h = got[("human",) + s + (("safety", None),)]
+    assert h["value"] == pytest.approx(float(r["human_final_P_crash"]), abs=1e-6)
+    assert (h["states"], h["transitions"]) == (int(r["human_final_states"]),
+                                               int(r["human_final_transitions"]))
+    a = got[("adas",) + s + (("safety", None),)]
+    assert a["value"] == pytest.approx(float(r["adas_v5_Pmin_crash_repo"]), abs=1e-6)
+    a16 = got[("adas",) + s + (("liveness", 16),)]
+    assert a16["value"] == pytest.approx(float(r["adas_v5_Pmax_end_t<16_repo"]), abs=1e-6)
+
+
 def test_spot_check_grid_against_reference(spot_rows):
     got, _ = spot_rows
     ref = {(int(r["driver_type"]), int(r["v0"]), int(r["v1"]), int(r["x1_0"])): r
            for r in _ref_rows("grid3d_x1_0_50.csv")}
     n = 0
     for s in GRID_SPOT:
-        r = ref[s]
-        h = got[("human",) + s + (("safety", None),)]
-        assert h["value"] == pytest.approx(float(r["human_final_P_crash"]), abs=1e-6)
-        assert (h["states"], h["transitions"]) == (int(r["human_final_states"]),
-                                                   int(r["human_final_transitions"]))
-        a = got[("adas",) + s + (("safety", None),)]
-        assert a["value"] == pytest.approx(float(r["adas_v5_Pmin_crash_repo"]), abs=1e-6)
-        a16 = got[("adas",) + s + (("liveness", 16),)]
-        assert a16["value"] == pytest.approx(float(r["adas_v5_Pmax_end_t<16_repo"]), abs=1e-6)
+        _assert_grid_row(got, s, ref[s])
         n += 1
     assert n == len(GRID_SPOT)
 
@@ -604,15 +609,7 @@ def test_a_grid_row_with_shared_models_against_the_reference(shared_dir):
     got = _spot(run_sweep(scen, systems="adas", tables=tabs / "adas_v5", workers=1)
                 + run_sweep(scen, systems="human", tables=tabs / "human_final", workers=1))
     for s in scen:
-        r = ref[s]
-        h = got[("human",) + s + (("safety", None),)]
-        assert h["value"] == pytest.approx(float(r["human_final_P_crash"]), abs=1e-6)
-        assert (h["states"], h["transitions"]) == (int(r["human_final_states"]),
-                                                   int(r["human_final_transitions"]))
-        a = got[("adas",) + s + (("safety", None),)]
-        assert a["value"] == pytest.approx(float(r["adas_v5_Pmin_crash_repo"]), abs=1e-6)
-        a16 = got[("adas",) + s + (("liveness", 16),)]
-        assert a16["value"] == pytest.approx(float(r["adas_v5_Pmax_end_t<16_repo"]), abs=1e-6)
+        _assert_grid_row(got, s, ref[s])
 
 
 def test_case_study_2_in_worker_processes_gives_the_serial_rows():

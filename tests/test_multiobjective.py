@@ -117,6 +117,32 @@ def test_step_bounded_objectives_need_step_dependent_schedulers():
         assert np.allclose(mo.evaluate_objectives(r.multi.work, s), pt, atol=1e-12)
 
 
+def test_products_too_large_for_a_dense_index_use_sorted_keys(monkeypatch):
+    # the same hand-solved step-bounded fronts as above, with the product's state index
+    # forced onto its sorted-array form (used when the key space exceeds the dense limit)
+    monkeypatch.setattr(mo, "_DENSE_INDEX_LIMIT", 0)
+    m = build({"s0": [("now", {"H": 1}), ("wait", {"s1": 1})],
+               "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
+               "G": [("g", {"G": 1})], "H": [("h", {"H": 1})]},
+              labels={"G": ["G"], "H": ["H"]})
+    r = mcadas.check(m, 'multi(Pmax=? [F<=1 "H"], Pmax=? [F<=2 "G"])')
+    assert np.allclose(r.pareto, [[0, 1], [1, 0]], atol=1e-12)
+    m2 = build({"s0": [("wait", {"s1": 1})],
+                "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
+                "G": [("g", {"G": 1})]}, rewards={("s1", "back"): 1.0},
+               labels={"G": ["G"]})
+    r = mcadas.check(m2, 'multi(Rmax=? [C<=4], Pmax=? [F<=4 "G"])')
+    assert np.allclose(r.pareto, [[1, 1], [2, 0]], atol=1e-12)
+    # a random model whose front needs the undecided bits and the step counter
+    m3 = _random(3)
+    query = 'multi(Pmax=? [F<=3 "goal"], Pmax=? [F "b"])'
+    sorted_front = mcadas.check(m3, query, precision=1e-6)
+    assert sorted_front.multi.work.mdp.n_states > m3.n_states
+    monkeypatch.setattr(mo, "_DENSE_INDEX_LIMIT", 60_000_000)
+    dense_front = mcadas.check(m3, query, precision=1e-6)
+    assert np.array_equal(sorted_front.pareto, dense_front.pareto)
+
+
 def test_rmax_infinite_is_refused_and_rmin_infinite_choices_dropped():
     m = build({"s0": [("loop", {"s0": 1}), ("out", {"G": 1})], "G": [("g", {"G": 1})]},
               rewards={("s0", "loop"): 1.0}, labels={"G": ["G"]})

@@ -286,6 +286,61 @@ def _rewards_plain(model, objectives):
     return np.stack(cols, axis=1), offset
 
 
+def _group_rows(gs: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of these states' choice groups, in order, and the position in ``states``
+    of each row's state."""
+    lengths = gs[states + 1] - gs[states]
+    first = np.repeat(gs[states], lengths)
+    rows = first + (np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
+    return rows, np.repeat(np.arange(states.size), lengths)
+
+
+# Above this many possible product keys the index is a sorted array, not a dense table.
+_DENSE_INDEX_LIMIT = 60_000_000
+
+
+class _KeyIndex:
+    """Numbers product states (non-negative integer keys below ``size``) in the order they
+    are first added: a dense table while it fits, otherwise sorted keys searched with numpy."""
+
+    def __init__(self, size: int, first: np.ndarray):
+        self.dense = size <= _DENSE_INDEX_LIMIT
+        self.count = 0
+        if self.dense:
+            self.ids = np.full(size, -1, np.int64)
+        else:
+            self.keys = np.zeros(0, np.int64)
+            self.ids = np.zeros(0, np.int64)
+        self.add(first)
+
+    def _find(self, keys: np.ndarray) -> np.ndarray:
+        """The id of each key, -1 where it has none."""
+        if self.dense:
+            return self.ids[keys]
+        pos = np.minimum(np.searchsorted(self.keys, keys), max(self.keys.size - 1, 0))
+        if self.keys.size == 0:
+            return np.full(keys.size, -1, np.int64)
+        return np.where(self.keys[pos] == keys, self.ids[pos], -1)
+
+    def add(self, keys: np.ndarray) -> np.ndarray:
+        """Number the keys not seen before (in increasing order) and return them."""
+        keys = np.unique(keys)
+        new = keys[self._find(keys) < 0]
+        fresh = np.arange(self.count, self.count + new.size)
+        if self.dense:
+            self.ids[new] = fresh
+        else:
+            merged = np.concatenate([self.keys, new])
+            order = np.argsort(merged, kind="stable")
+            self.keys = merged[order]
+            self.ids = np.concatenate([self.ids, fresh])[order]
+        self.count += new.size
+        return new
+
+    def lookup(self, keys: np.ndarray) -> np.ndarray:
+        return self._find(keys)
+
+
 def _product(model, objectives, bits, K):
     """Reachable product of the model with a step counter 0..K (capped) and one
     "undecided" bit per objective in ``bits``; vectorised BFS layer by layer."""
@@ -303,9 +358,6 @@ def _product(model, objectives, bits, K):
         phi = true if o.phi is None else o.phi
         live_masks.append(phi & ~o.psi if o.kind == "until" else ~o.psi)
 
-    def mem_bits(mem):
-        return mem // C
-
     # initial memory
     b0 = 0
     for j, lm in enumerate(live_masks):
@@ -314,44 +366,28 @@ def _product(model, objectives, bits, K):
     m0 = b0 * C
     P = model.transitions
     gs = model.group_starts
-    key_id = {}
-    ids = np.full(n * M, -1, np.int64) if n * M <= 60_000_000 else None
-    order_s = [np.array([s0])]
-    order_m = [np.array([m0])]
-    if ids is not None:
-        ids[s0 * M + m0] = 0
-    else:
-        key_id[s0 * M + m0] = 0
-    count = 1
-    frontier_s, frontier_m = order_s[0], order_m[0]
     live_arr = np.stack(live_masks, axis=1) if nb else np.zeros((n, 0), bool)
     pow2 = (1 << np.arange(nb)).astype(np.int64)
-    while frontier_s.size:
-        # successors of all rows of the frontier
-        lengths = gs[frontier_s + 1] - gs[frontier_s]
-        rows = np.repeat(gs[frontier_s], lengths) + (
-            np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
-        rmem = np.repeat(frontier_m, lengths)
-        ind, _, owner = graph.gather_rows(P, rows)
-        tm = rmem[owner]
-        c = tm % C
-        b = mem_bits(tm)
-        nc = np.minimum(c + 1, K)
+
+    def successors(states, mems):
+        """Entries of all rows of the product states (states, mems): the rows, the row of
+        each entry's owner, the model entries and the successor's product key."""
+        rows, rowner = _group_rows(gs, states)
+        ind, dat, owner = graph.gather_rows(P, rows)
+        tm = mems[rowner[owner]]
+        b = tm // C
         if nb:
             keep = (b[:, None] >> np.arange(nb)[None, :]) & 1
-            nbits = ((keep & live_arr[ind]) * pow2).sum(axis=1)
-        else:
-            nbits = b
-        key = ind * M + nbits * C + nc
-        key = np.unique(key)
-        if ids is not None:
-            new = key[ids[key] < 0]
-            ids[new] = np.arange(count, count + new.size)
-        else:
-            new = np.array([x for x in key.tolist() if x not in key_id], np.int64)
-            for j, x in enumerate(new.tolist()):
-                key_id[x] = count + j
-        count += new.size
+            b = ((keep & live_arr[ind]) * pow2).sum(axis=1)
+        key = ind * M + b * C + np.minimum(tm % C + 1, K)
+        return rows, rowner, ind, dat, owner, tm, key
+
+    index = _KeyIndex(n * M, np.array([s0 * M + m0], np.int64))
+    order_s = [np.array([s0])]
+    order_m = [np.array([m0])]
+    frontier_s, frontier_m = order_s[0], order_m[0]
+    while frontier_s.size:
+        new = index.add(successors(frontier_s, frontier_m)[-1])
         frontier_s, frontier_m = new // M, new % M
         order_s.append(frontier_s)
         order_m.append(frontier_m)
@@ -359,27 +395,11 @@ def _product(model, objectives, bits, K):
     pm = np.concatenate(order_m)
     N = ps.size
 
-    def lookup(keys):
-        if ids is not None:
-            return ids[keys]
-        return np.array([key_id[x] for x in keys.tolist()], np.int64)
-
     # rows of the product: rows of each product state's model state, in order
-    lengths = gs[ps + 1] - gs[ps]
-    rows = np.repeat(gs[ps], lengths) + (
-        np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths))
-    rowner = np.repeat(np.arange(N), lengths)
-    ind, dat, owner = graph.gather_rows(P, rows)
-    tm = pm[rowner[owner]]
+    rows, rowner, ind, dat, owner, tm, key = successors(ps, pm)
     c = tm % C
-    b = mem_bits(tm)
-    nc = np.minimum(c + 1, K)
-    if nb:
-        keep = (b[:, None] >> np.arange(nb)[None, :]) & 1
-        nbits = ((keep & live_arr[ind]) * pow2).sum(axis=1)
-    else:
-        nbits = b
-    tgt = lookup(ind * M + nbits * C + nc)
+    b = tm // C
+    tgt = index.lookup(key)
     PP = sp.csr_matrix((dat, (owner, tgt)), shape=(rows.size, N))
     k = len(objectives)
     R = np.zeros((rows.size, k))
