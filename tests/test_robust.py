@@ -241,6 +241,87 @@ def test_nature_can_remove_an_edge_with_lower_bound_zero():
     assert robust(m, goal, None, "max").method == "precomputation"
 
 
+@pytest.mark.parametrize("seed", range(16))
+@pytest.mark.parametrize("ctrl,nature", [("max", "min"), ("max", "max"), ("min", "min"),
+                                         ("min", "max")])
+def test_qualitative_sets_are_the_states_of_value_0_and_1(seed, ctrl, nature):
+    # robust_prob0 / robust_prob1 (layered attractors) against the values of the exhaustive
+    # vertex resolution: exactly the states of value 0 and 1 (half the lower bounds are 0,
+    # so nature may drop those edges)
+    rng = np.random.default_rng(300 + seed)
+    m = random_interval_model(rng, 6, mdp=True, zero_lower=0.5)
+    target = np.zeros(6, bool)
+    target[5] = True
+    true = np.ones(6, bool)
+    want = exhaustive(m, target, ctrl, nature)
+    kw = dict(ctrl_reach=ctrl == "max", nature_reach=nature == "max")
+    no = R.robust_prob0(m, true, target, **kw)
+    yes = R.robust_prob1(m, true, target, no=no, **kw)
+    np.testing.assert_array_equal(no, want <= 1e-9)
+    np.testing.assert_array_equal(yes, want >= 1 - 1e-9)
+
+
+def test_nature_must_serve_a_set_whose_lower_bounds_are_all_zero():
+    # 0 -> 1 and 0 -> 2 (both goals) in [0, 0.5] each, 0 -> 3 in [0, 0.6] (tight lower
+    # bounds all 0): the upper bounds outside the goals sum to 0.6, so every resolution
+    # sends at least 0.4 to the goals.  With a self-loop in place of 3, every resolution
+    # reaches the goals with probability 1.
+    goal = np.array([False, True, True, False])
+    m = IntervalDtmc.from_arrays(4, [0, 0, 0, 1, 2, 3], [1, 2, 3, 1, 2, 3],
+                                 [0, 0, 0, 1, 1, 1], [0.5, 0.5, 0.6, 1, 1, 1],
+                                 initial_states=[0])
+    true = np.ones(4, bool)
+    no = R.robust_prob0(m, true, goal, ctrl_reach=False, nature_reach=False)
+    np.testing.assert_array_equal(no, [False, False, False, True])
+    assert robust(m, goal, None, "min").values[0] == pytest.approx(0.4, abs=1e-9)
+    loop = IntervalDtmc.from_arrays(3, [0, 0, 0, 1, 2], [1, 2, 0, 1, 2],
+                                    [0, 0, 0, 1, 1], [0.5, 0.5, 0.6, 1, 1],
+                                    initial_states=[0])
+    g3 = np.array([False, True, True])
+    yes = R.robust_prob1(loop, np.ones(3, bool), g3, ctrl_reach=False, nature_reach=False)
+    np.testing.assert_array_equal(yes, [True, True, True])
+
+
+@pytest.mark.parametrize("ctrl,nature,expected", [
+    ("min", "max", True), ("min", "min", False), ("max", "min", True), ("max", "max", True)])
+def test_qualitative_sets_on_a_long_chain(ctrl, nature, expected):
+    # states 0..k-1 in a chain to the goal k, sink k+1.  Row a: next in [0.5, 1], sink in
+    # [0, 0.5]; row b: next with probability 1.  A maximising nature puts everything on
+    # "next" in row a, a minimising one sends 0.5 to the sink; the avoiding controller
+    # (ctrl min) picks row a.  So P = 1 everywhere on the chain unless both minimise (then
+    # P = 0.5 per step: only the goal has value 1, and no chain state has value 0).  One
+    # layer per state: the backward attractor needs k layers.
+    k = 60
+    rs, r_i, c_i, lo, up = [], [], [], [], []
+    r = 0
+    for s in range(k):
+        rs += [s, s]
+        r_i += [r, r, r + 1]
+        c_i += [s + 1, k + 1, s + 1]
+        lo += [0.5, 0.0, 1.0]
+        up += [1.0, 0.5, 1.0]
+        r += 2
+    for s in (k, k + 1):
+        rs.append(s)
+        r_i.append(r)
+        c_i.append(s)
+        lo.append(1.0)
+        up.append(1.0)
+        r += 1
+    m = IntervalMdp.from_arrays(k + 2, rs, r_i, c_i, lo, up, initial_states=[0])
+    goal = np.zeros(k + 2, bool)
+    goal[k] = True
+    true = np.ones(k + 2, bool)
+    kw = dict(ctrl_reach=ctrl == "max", nature_reach=nature == "max")
+    no = R.robust_prob0(m, true, goal, **kw)
+    yes = R.robust_prob1(m, true, goal, no=no, **kw)
+    assert not no[:k + 1].any() and no[k + 1]
+    assert yes[k] and not yes[k + 1]
+    assert (yes[:k] == expected).all()
+    got = robust(m, goal, ctrl, nature)
+    assert got.values[0] == pytest.approx(1.0 if expected else 0.5 ** k, abs=1e-9)
+
+
 def test_rewards_by_hand():
     # expected steps to leave 0: 1/p with p = P(0 -> 1) in [0.25, 0.5]
     m = IntervalDtmc.from_arrays(2, [0, 0, 1], [0, 1, 1], [0.5, 0.25, 1], [0.75, 0.5, 1],

@@ -37,7 +37,8 @@ from ..errors import ModelError, NotConvergedError, NumericalError, UnsupportedE
 from ..models.interval import IntervalModel
 from ..models.scheduler import Scheduler, StepScheduler
 from .env import NumericResult, SolverEnv, resolve_env
-from .graph import gather_rows, nnz_rows
+from .graph import _entry_positions as _positions
+from .graph import distinct, gather_rows, index_dtype, nnz_rows
 from .result import Accuracy
 
 __all__ = [
@@ -139,45 +140,124 @@ def robust_prob0(model, phi, psi, *, ctrl_reach: bool, nature_reach: bool) -> np
     nature each maximise (``*_reach=True``) or minimise it (a least fixpoint of
     "some/every row puts positive mass, for some/every resolution, into Z")."""
     st = _RowStats(model)
-    undecided = phi & ~psi
-    Z = psi.copy()
-    while True:
-        hit = st.may_hit(Z) if nature_reach else st.must_hit(Z)
-        new = Z | (undecided & _group_q(model, hit, ctrl_reach))
-        if (new == Z).all():
-            return ~Z
-        Z = new
+    att = _Attractor(model, st, psi, "may" if nature_reach else "must")
+    return ~att.run(phi & ~psi, np.ones(st.R, bool), ctrl_reach)
 
 
 def robust_prob1(model, phi, psi, *, ctrl_reach: bool, nature_reach: bool,
                  no: np.ndarray | None = None) -> np.ndarray:
     """States where the reach probability of ``phi U psi`` is 1 (nested fixpoint
-    nu U. mu Z. psi | (phi & Q rows: the resolution stays in U and reaches Z))."""
+    nu U. mu Z. psi | (phi & Q rows: the resolution stays in U and reaches Z)).
+
+    Each round of the outer fixpoint is one backward attractor (:func:`_attractor`); the
+    qualitative tests read the support of the upper bounds and the lower bounds' sums, so
+    an edge with a zero lower bound is one nature may drop."""
     st = _RowStats(model)
     undecided = phi & ~psi
     if no is None:
         no = robust_prob0(model, phi, psi, ctrl_reach=ctrl_reach, nature_reach=nature_reach)
     U = ~no
+    # every round starts from the same psi & U (each U is an attractor of it)
+    att = _Attractor(model, st, psi & U, "room" if nature_reach else "must")
     while True:
         if nature_reach:
-            stay = st.can_avoid(~U)
+            # stay in U: some resolution has no mass outside U (lower bounds 0 there, upper
+            # bounds into U summing to 1)
+            into = U[st.P.indices]
+            lo_U = np.bincount(st.nr[into], weights=st.lo[into], minlength=st.R)
+            up_U = np.bincount(st.nr[into], weights=st.up[into], minlength=st.R)
+            forced_out = np.bincount(st.nr[~into & (st.lo > 0)], minlength=st.R) > 0
+            stay = ~forced_out & (up_U >= 1 - 1e-9)
+            Z = att.run(undecided & U, stay, ctrl_reach, lo_U)
         else:
             stay = ~st.may_hit(~U)
-        Z = psi & U
-        while True:
-            if nature_reach:
-                _lo_in, up_in, _, _ = st.sums(Z)
-                lo_uz = st.sums(U & ~Z)[0]
-                prog = stay & (up_in > 0) & (lo_uz < 1 - 1e-9)
-            else:
-                prog = stay & st.must_hit(Z)
-            new = Z | (undecided & U & _group_q(model, prog, ctrl_reach))
-            if (new == Z).all():
-                break
-            Z = new
+            Z = att.run(undecided & U, stay, ctrl_reach)
         if (Z == U).all():
             return U
         U = Z
+
+
+def _by_column(model):
+    """The stored entries ordered by successor state: ``(order, ptr)``, the entry ids into
+    state s being ``order[ptr[s]:ptr[s + 1]]`` (cached on the model)."""
+    d = model.__dict__
+    if "_robust_by_col" not in d:
+        ind = model.upper.indices
+        order = np.argsort(ind, kind="stable").astype(index_dtype(ind.size))
+        ptr = np.zeros(model.n_states + 1, np.int64)
+        np.cumsum(np.bincount(ind, minlength=model.n_states), out=ptr[1:])
+        object.__setattr__(model, "_robust_by_col", (order, ptr))
+    return d["_robust_by_col"]
+
+
+class _Attractor:
+    """Least fixpoints ``Z = Z0 | (cand & Q rows: row_ok & progress(Z))``, with ``Q`` "some
+    row" (``ctrl_reach``) or "every row" of the state, and a row's progress into Z
+    (``mode``): ``"may"`` some resolution puts positive mass into Z; ``"room"`` the same
+    while the lower bounds into ``U \\ Z`` leave room (``lo_U``: per row, the lower bounds
+    into U, a superset of Z); ``"must"`` every resolution puts positive mass into Z.
+
+    The bounds' sums over the entries into Z0 are computed once (one pass over the
+    entries, shared by every :meth:`run`); each run then goes backwards layer by layer: a
+    new layer of Z adds the bounds of the entries into it to per-row sums (the rows' tests
+    are monotone in Z) and decrements per-state counters of the rows still missing.  A run
+    costs the entries into its layers, not one pass over the matrix per layer."""
+
+    def __init__(self, model, st, Z0, mode):
+        self.model, self.st, self.Z0, self.mode = model, st, Z0, mode
+        into = Z0[st.P.indices]
+        self.lo0 = np.bincount(st.nr[into], weights=st.lo[into], minlength=st.R)
+        self.up0 = np.bincount(st.nr[into], weights=st.up[into], minlength=st.R)
+        self.up_tot = np.bincount(st.nr, weights=st.up, minlength=st.R) \
+            if mode == "must" else None
+        self.order, self.ptr = _by_column(model)
+
+    def run(self, cand, row_ok, ctrl_reach, lo_U=None):
+        model, st, mode = self.model, self.st, self.mode
+        rs = model.row_state
+        n = model.n_states
+        Z = self.Z0.copy()
+        acc_lo, acc_up, up_tot = self.lo0.copy(), self.up0.copy(), self.up_tot
+
+        def progress(rows):
+            if mode == "may":
+                return acc_up[rows] > 0
+            if mode == "room":
+                return (acc_up[rows] > 0) & (lo_U[rows] - acc_lo[rows] < 1 - 1e-9)
+            return (acc_lo[rows] > 0) | (up_tot[rows] - acc_up[rows] < 1 - 1e-9)
+
+        live = row_ok & cand[rs]          # rows that may still become progressive
+        r = np.flatnonzero(live)
+        r = r[progress(r)]
+        live[r] = False
+        if ctrl_reach:
+            cnt = np.ones(n, np.int64)
+        else:
+            cnt = np.diff(model.group_starts).astype(np.int64)
+        cnt -= np.bincount(rs[r], minlength=n)
+        new = np.flatnonzero(cand & ~Z & (cnt <= 0))
+        slot_r = np.empty(st.R, np.int64)
+        slot_s = np.empty(n, np.int64)
+        while new.size:
+            Z[new] = True
+            starts = self.ptr[new]
+            lengths = self.ptr[new + 1] - starts
+            total = int(lengths.sum())
+            if not total:
+                break
+            ent = self.order[_positions(st.P, starts, lengths, total)]
+            r = st.nr[ent]
+            np.add.at(acc_up, r, st.up[ent])
+            np.add.at(acc_lo, r, st.lo[ent])
+            r = r[live[r]]
+            r = distinct(r[progress(r)], slot_r)
+            if not r.size:
+                break
+            live[r] = False
+            s = rs[r]
+            np.subtract.at(cnt, s, 1)
+            new = distinct(s[(cnt[s] <= 0) & ~Z[s]], slot_s)
+        return Z
 
 
 # ----------------------------------------------------------------------------- operator
