@@ -193,3 +193,58 @@ def test_check_reports_the_bounds_and_a_scheduler_still_steps():
     # the step-dependent scheduler needs every step's choices: k steps, exact
     s = mcadas.check(m, 'R{"r"}max=? [C<=300]', scheduler=True)
     assert s.accuracy == "exact" and s.value == 299 / 2
+
+
+# ------------------------------------------------- step-bounded reachability, long horizons
+def _leaky_loop():
+    """s0 stays w.p. 99/100, reaches goal (s1) w.p. 3/500 and fail (s2) w.p. 1/250:
+    P(F<=k goal) = 3/5 (1 - (99/100)^k) by hand."""
+    P = np.zeros((3, 3))
+    P[0, 0], P[0, 1], P[0, 2] = 0.99, 0.006, 0.004
+    P[1, 1] = P[2, 2] = 1.0
+    return Dtmc(sp.csr_matrix(P), initial_states=[0],
+                labels={"goal": np.array([False, True, False])})
+
+
+def test_long_step_bounds_stop_once_certified_bounds_meet():
+    from mcadas.engine.probabilities import LONG_STEP_BOUND
+    m = _leaky_loop()
+    k = 10**6
+    r = mcadas.check(m, f'P=? [F<={k} "goal"]')
+    # 0.99^(10^6) underflows: the exact value is 3/5 in doubles
+    assert r.lower[0] <= 0.6 <= r.upper[0] and r.upper[0] - r.lower[0] <= 1e-6 * 0.6
+    assert r.value == pytest.approx(0.6, rel=1e-6)
+    assert r.accuracy == "bounded"
+    assert r.iterations < 10_000
+    # at or below the threshold: exactly k steps, exact
+    r = mcadas.check(m, f'P=? [F<={LONG_STEP_BOUND} "goal"]')
+    assert r.accuracy == "exact" and r.iterations == LONG_STEP_BOUND
+    assert r.value == pytest.approx(0.6 * (1 - 0.99 ** LONG_STEP_BOUND), rel=1e-12)
+
+
+def test_long_step_bounds_on_an_mdp_with_min_and_max():
+    # s0: "a" is the leaky loop above (3/5 (1 - 0.99^k), 3/5 in doubles at k = 10^6), "b"
+    # goes to goal or fail w.p. 1/2 each at once: Pmax = 3/5 and Pmin = 1/2 by hand.
+    P = sp.csr_matrix(np.array([[0.99, 0.006, 0.004], [0.0, 0.5, 0.5],
+                                [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
+    m = Mdp(P, group_starts=[0, 2, 3, 4], initial_states=[0],
+            labels={"goal": np.array([False, True, False])})
+    for q, want in (("Pmax", 0.6), ("Pmin", 0.5)):
+        r = mcadas.check(m, f'{q}=? [F<=1000000 "goal"]')
+        assert r.lower[0] <= want <= r.upper[0] and r.upper[0] - r.lower[0] <= 1e-6 * want
+        assert r.iterations < 10_000
+    # with a scheduler asked for, every step is taken (its choices depend on the step):
+    # by hand V_1 = 1/2 ("b"), V_j = 0.99 V_(j-1) + 0.006 ("a") = 0.6 - 0.1 * 0.99^(j-1)
+    r = mcadas.check(m, 'Pmax=? [F<=5000 "goal"]', scheduler=True)
+    assert r.iterations == 5000 and r.accuracy == "exact"
+    assert r.value == pytest.approx(0.6 - 0.1 * 0.99 ** 4999, rel=1e-12)
+
+
+def test_long_step_bounds_with_a_lower_step_bound():
+    # F[2, 10^6]: two steps in s0 first (stays w.p. 0.99^2 and then the loop's limit; from
+    # goal, two steps keep it in goal): P = 0.99^2 * 3/5 + (0.006 + 0.99 * 0.006) * 1
+    m = _leaky_loop()
+    r = mcadas.check(m, 'P=? [F[2,1000000] "goal"]')
+    want = 0.99 ** 2 * 0.6 + 0.006 + 0.99 * 0.006
+    assert r.lower[0] <= want + 1e-15 and want - 1e-15 <= r.upper[0]
+    assert r.value == pytest.approx(want, rel=1e-6)

@@ -235,12 +235,14 @@ def _minorant(system, bell, D, graph, iterations=64):
     return None                                  # pragma: no cover - rounding only
 
 
-def safe_total_upper(fn):
-    """Wrap the total-reward computation: its upper bound, or None when it fails."""
+def safe_total_upper(fn, states: np.ndarray | None = None):
+    """Wrap the total-reward computation: its upper bound (on ``states`` only, a mask,
+    when given), or None when it fails."""
     def run():
         try:
             r = fn()
         except (McadasError, ArithmeticError):
             return None
-        return np.asarray(r.upper, float)
+        up = np.asarray(r.upper, float)
+        return up if states is None else up[states]
     return run

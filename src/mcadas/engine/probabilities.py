@@ -19,6 +19,7 @@ from ..models.scheduler import Scheduler
 from . import graph
 from ._common import assemble, check_mask, check_opt, clip01
 from .acyclic import acyclic_layers, layered_pass, model_layer_plan
+from .cumulative import long_horizon_cumulative, safe_total_upper
 from .dispatch import solve_system
 from .env import SolverEnv, resolve_env
 from .result import Accuracy, NumericResult
@@ -32,7 +33,12 @@ __all__ = [
     "reachability_probabilities",
     "reachability_probabilities_many",
     "until_probabilities",
+    "LONG_STEP_BOUND",
 ]
+
+#: step bounds above this are iterated only until certified bounds meet the precision
+#: (``F<=1000000`` costs what convergence costs); at or below it, exactly ``k`` steps
+LONG_STEP_BOUND = 4096
 
 
 def until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, *, opt: str | None = None,
@@ -191,7 +197,11 @@ def bounded_until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, 
                                 ) -> NumericResult:
     """P(phi U[lower_steps, lower_steps + k] psi): ``psi`` within ``k`` steps after
     ``lower_steps`` steps of ``phi``.  ``k = None`` means unbounded after the lower bound
-    (``U>=lower_steps``).  Exact (k matrix-vector products)."""
+    (``U>=lower_steps``).  Exact (k matrix-vector products) up to :data:`LONG_STEP_BOUND`
+    steps.  Beyond it (and without a scheduler) the iteration stops once certified bounds
+    meet ``env``'s precision: ``P(F<=k)`` is the reward of ``k`` steps that pay the
+    probability of entering ``psi`` (:mod:`mcadas.engine.cumulative`), grows with ``k`` and
+    is at most the unbounded probability, whose certified upper bound caps the growth."""
     opt = check_opt(model, opt)
     phi = check_mask(model, phi, "phi")
     psi = check_mask(model, psi, "psi")
@@ -200,6 +210,7 @@ def bounded_until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, 
     n = model.n_states
     sched = None
     acc, meth, iters = Accuracy.EXACT, "bounded", k or 0
+    notes: tuple[str, ...] = ()
     if k is None:
         res = until_probabilities(model, phi, psi, opt=opt, env=env, scheduler=scheduler)
         y = res.values
@@ -209,13 +220,24 @@ def bounded_until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, 
     else:
         maybe = phi & ~psi & ~graph.prob0(model, phi, psi)
         system = make_system(model, maybe, psi.astype(float))
-        x, decisions = bounded_iterate(system, opt, k, np.zeros(system.m),
-                                        scheduler and model.is_mdp)
+        record = scheduler and model.is_mdp
         y = psi.astype(float)
-        y[maybe] = x
         lo = up = None
-        if scheduler and model.is_mdp:
-            sched = step_scheduler(model, system, decisions, k)
+        if not record and k > LONG_STEP_BOUND:
+            env = resolve_env(env)
+            unbounded = safe_total_upper(
+                lambda: until_probabilities(model, phi, psi, opt=opt, env=env), maybe)
+            res = long_horizon_cumulative(system, opt, k, env, unbounded)
+            acc, meth, iters, notes = res.accuracy, res.method, res.iterations, res.notes
+            y[maybe] = res.values
+            if acc is not Accuracy.EXACT:
+                lo, up = y.copy(), y.copy()
+                lo[maybe], up[maybe] = res.lower, res.upper
+        else:
+            x, decisions = bounded_iterate(system, opt, k, np.zeros(system.m), record)
+            y[maybe] = x
+            if record:
+                sched = step_scheduler(model, system, decisions, k)
     if lower_steps:
         # lower_steps more steps through phi states (values 0 outside phi)
         outside = ~phi
@@ -238,7 +260,8 @@ def bounded_until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, 
             sched = compose_lower(model, pre, sched, lower_steps)
     y = np.clip(y, 0, 1)
     return NumericResult(y, y if lo is None else np.clip(lo, 0, 1),
-                         y if up is None else np.clip(up, 0, 1), acc, meth, iters, sched)
+                         y if up is None else np.clip(up, 0, 1), acc, meth, iters, sched,
+                         notes)
 
 
 def reachability_probabilities_many(model: Model, targets: ArrayLike, *,
