@@ -578,3 +578,78 @@ def test_sparse_linear_solve_in_each_ordering_keeps_its_certificate(n, cyclic):
     assert str(r.accuracy) == "bounded" and r.method == "linear"
     assert (r.lower[:n] <= want * (1 + 1e-12)).all() and (want * (1 - 1e-12) <= r.upper[:n]).all()
     np.testing.assert_allclose(r.values[:n], want, rtol=1e-10)
+
+
+def _two_walks(n, choices):
+    """Two random walks in sequence: walk A on positions 0..n (0 fails, n enters walk B at
+    position 1), walk B on 0..n (0 fails, n is the goal).  ``choices`` are the (up, stay,
+    down) distributions every interior position offers.  State ids: A's positions 1..n-1,
+    then B's 1..n-1, then fail, goal; 2n states in all, two strongly connected blocks."""
+    from mcadas.models import Mdp
+    k = n - 1
+    fail, goal = 2 * k, 2 * k + 1
+    rows, cols, vals = [], [], []
+    r = 0
+    gs = [0]
+    for s in range(2 * k):
+        pos, base = (s + 1, 0) if s < k else (s - k + 1, k)
+        up = base + pos if pos + 1 < n else (k if base == 0 else goal)   # A's top -> B's 1
+        down = base + pos - 2 if pos > 1 else fail
+        for pu, ps, pd in choices:
+            for c, p in ((up, pu), (s, ps), (down, pd)):
+                if p:
+                    rows.append(r)
+                    cols.append(c)
+                    vals.append(p)
+            r += 1
+        gs.append(r)
+    for s in (fail, goal):
+        rows.append(r)
+        cols.append(s)
+        vals.append(1.0)
+        r += 1
+        gs.append(r)
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(r, 2 * k + 2))
+    target = np.zeros(2 * k + 2, bool)
+    target[goal] = True
+    return Mdp(P, group_starts=gs, initial_states=[0]), target
+
+
+@pytest.mark.parametrize("method", ["policy", "auto"])
+def test_policy_iteration_sparse_evaluation_on_two_walks(method):
+    """Policy iteration on an MDP above the dense-solve size (the sparse policy
+    evaluation: SuperLU in the chain's SCC order, two cyclic blocks).  Closed forms of
+    gambler's ruin on 0..n from position i: up 0.6 / down 0.4 reaches n with
+    (1 - (2/3)^i) / (1 - (2/3)^n) (the maximum), the fair walk with i/n (the minimum);
+    through both walks the value is A's times B's from position 1.  Expected steps to
+    absorption: the fair walk i (n - i), the lazy one (stay 1/2, up and down 1/4 each)
+    2 i (n - i), the minimum and the maximum over the two."""
+    n = 300
+    model, target = _two_walks(n, [(0.6, 0, 0.4), (0.5, 0, 0.5)])
+    i = np.arange(1, n, dtype=float)
+    bold = (1 - (2 / 3) ** i) / (1 - (2 / 3) ** n)
+    fair = i / n
+    env = SolverEnv(method=method)
+    for opt, f in (("max", bold), ("min", fair)):
+        r = reachability_probabilities(model, target, opt=opt, env=env)
+        want = np.concatenate([f * f[0], f])
+        assert str(r.accuracy) == "bounded"
+        assert (r.lower[:2 * (n - 1)] <= want * (1 + 1e-12)).all()
+        assert (want * (1 - 1e-12) <= r.upper[:2 * (n - 1)]).all()
+        np.testing.assert_allclose(r.values[:2 * (n - 1)], want, rtol=1e-9)
+    model, target = _two_walks(n, [(0.5, 0, 0.5), (0.25, 0.5, 0.25)])
+    # steps until absorption (fail or goal): c i (n - i) in each walk (c = 1 fair, the
+    # minimum; c = 2 lazy, the maximum: the same exits, twice the time); from walk A
+    # position i, plus the probability i/n of entering B at its position 1 times B's
+    # c (n - 1)
+    absorb = target.copy()
+    absorb[-2] = True
+    steps = np.ones(model.n_choices)
+    for opt, c in (("min", 1.0), ("max", 2.0)):
+        want_b = c * i * (n - i)
+        want = np.concatenate([want_b + i / n * c * (n - 1), want_b])
+        r = reachability_rewards(model, steps, absorb, opt=opt, env=env)
+        assert str(r.accuracy) == "bounded"
+        np.testing.assert_allclose(r.values[:2 * (n - 1)], want, rtol=1e-9)
+        assert (r.lower[:2 * (n - 1)] <= want * (1 + 1e-12)).all()
+        assert (want * (1 - 1e-12) <= r.upper[:2 * (n - 1)]).all()

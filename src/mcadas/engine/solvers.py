@@ -21,6 +21,7 @@ from .graph import (
     condensation_layers,
     edge_sccs,
     group_first,
+    index_dtype,
     maximal_end_components,
     nnz_rows,
 )
@@ -264,89 +265,163 @@ def linear_solve(system: System, env):
     """Solve ``(I - A) x = b`` with SuperLU and an a-posteriori error certificate.
 
     Returns ``(x, err)`` where ``|x* - x| <= err`` componentwise, or ``(x, None)`` when the
-    certificate is not trustworthy (ill-conditioning)."""
+    certificate is not trustworthy (ill-conditioning).  The certificate: with the residual
+    ``r = b - (I - A) x`` (computed with a rounding bound ``pad``) and ``w = (I - A)^-1 1``
+    (nonnegative for a substochastic ``A``), ``|x* - x| <= max(|r| + pad) w``."""
     if not system.deterministic:
         raise InvalidArgumentError("linear solve needs one row per state", parameter="system")
     m = system.m
     if m == 0:
         return np.zeros(0), np.zeros(0)
-    M = (sp.identity(m, format="csc") - system.A.tocsc()).tocsc()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             if m <= DENSE_LINEAR_MAX:
                 # LAPACK's LU (numpy.linalg, loaded with numpy): faster than SuperLU on small
                 # systems and no scipy.sparse.linalg import (~60 ms of a small check)
+                M = (sp.identity(m, format="csr") - system.A).tocsr()
                 xw = np.linalg.solve(M.toarray(), np.column_stack([system.b, np.ones(m)]))
                 x, w = xw[:, 0].copy(), xw[:, 1].copy()
+                rmax = _residual_bound(M, x, system.b)
             else:
-                x, w = _sparse_lu_solve(M, system.b)
+                x, w, rmax = _sparse_lu_solve(system.A, system.b)
     except (RuntimeError, Warning, MemoryError, np.linalg.LinAlgError) as e:
         raise NumericalError(f"linear solve failed: {e}") from None
     if not (np.isfinite(x).all() and np.isfinite(w).all()) or (w < 0).any():
         return x, None
-    Mx = M @ x
-    r = system.b - Mx
-    k = int(np.diff(M.tocsr().indptr).max(initial=1))
-    pad = (k + 2) * UNIT_ROUNDOFF * (abs(M) @ np.abs(x) + np.abs(system.b))
-    rmax = float(np.max(np.abs(r) + pad))
     if UNIT_ROUNDOFF * float(w.max()) >= 0.01:
         return x, None
-    err = rmax * w * 1.02 + 2 * UNIT_ROUNDOFF * np.abs(x)
+    err = rmax * w
+    err *= 1.02
+    err += 2 * UNIT_ROUNDOFF * np.abs(x)
     return x, err
+
+
+def _residual_bound(M: sp.csr_matrix, x: np.ndarray, b: np.ndarray) -> float:
+    """``max |b - M x|`` plus the rounding bound of computing it: each row is a dot
+    product of at most ``k`` terms and ``b``, whose error is within ``(k + 2) u`` times
+    ``|M| |x| + |b|`` (the standard bound).  ``|M|`` shares ``M``'s index arrays."""
+    r = M @ x
+    np.subtract(b, r, out=r)
+    np.abs(r, out=r)
+    k = int(np.diff(M.indptr).max(initial=1))
+    absM = sp.csr_matrix((np.abs(M.data), M.indices, M.indptr), shape=M.shape)
+    pad = absM @ np.abs(x)
+    del absM
+    pad += np.abs(b)
+    pad *= (k + 2) * UNIT_ROUNDOFF
+    r += pad
+    return float(r.max(initial=0.0))
 
 
 #: largest strongly connected component for which :func:`_sparse_lu_solve` keeps its
 #: topological order (no fill-reducing reordering inside a component)
 NATURAL_ORDER_SCC_MAX = 20_000
 
+#: SuperLU's panel size and supernode relaxation.  Its defaults (10 and 5 here) size dense
+#: work arrays of ``m`` x panel for the supernodes of dense problems; on the chains of
+#: checked models (a few entries per row, almost no fill) they only cost memory and time:
+#: csma-3-4's 1.46M-state policy chain factorises in 0.3 s and +110 MiB with 1 and 1,
+#: 0.7 s and +560 MiB with the defaults (the same factors)
+_SUPERLU_OPTIONS = {"panel_size": 1, "relax": 1}
 
-def _sparse_lu_solve(M: sp.csc_matrix, b: np.ndarray):
-    """``M^-1 b`` and ``M^-1 1`` by SuperLU.
 
-    ``M = I - A`` of a Markov chain is block triangular in a topological order of its
+def _sparse_lu_solve(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray | None = None,
+                     certificate: bool = True):
+    """``x = (I - C)^-1 c`` for the chain ``C = A[rows]``, ``c = b[rows]`` (``A`` and ``b``
+    themselves without ``rows``) by SuperLU, one step of iterative refinement included;
+    with ``certificate`` also ``w = (I - C)^-1 1`` and the residual bound of ``x``
+    (:func:`_residual_bound`), else ``None`` for both.
+
+    ``M = I - C`` of a Markov chain is block triangular in a topological order of its
     strongly connected components, and chains of checked models are mostly acyclic
     (wlan-2 under a policy: every state its own component; zeroconf: 59,604 components of
     60,463 states).  In that order (sources first) an LU without reordering fills only the
     diagonal blocks: 2-3x faster than SuperLU's COLAMD ordering on QVBS models, with as
-    little fill or less.  With a component above ``NATURAL_ORDER_SCC_MAX`` states COLAMD is
-    used as is.  SuperLU's partial pivoting is kept either way, and the caller's a-posteriori
+    little fill or less.  The permuted matrix is gathered once from ``A`` (a policy's
+    chain is not kept unpermuted beside it), in CSR, and factorised as the CSC matrix of
+    its transpose (the same arrays, no conversion), solved with ``trans='T'``: ``M`` has
+    diagonally dominant rows (``C`` is substochastic), so its transpose has diagonally
+    dominant columns and partial pivoting keeps the diagonal.  With a component above
+    ``NATURAL_ORDER_SCC_MAX`` states COLAMD is used as is.  The caller's a-posteriori
     certificate does not depend on the ordering."""
     import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
 
-    from .graph import edge_sccs
-    m = M.shape[0]
-    Mr = M.tocsr()
-    src, dst = nnz_rows(Mr), Mr.indices
-    ncomp, lab = edge_sccs(m, src, dst)
+    C = A if rows is None else A[rows]
+    c = b if rows is None else b[rows]
+    m = C.shape[0]
+    G = C
+    if not G.has_canonical_format:
+        G = G.copy()
+        G.sum_duplicates()
+    from scipy.sparse.csgraph import connected_components  # lazy: ~50 ms of start-up
+    ncomp, lab = connected_components(G, directed=True, connection="strong")
+    del G
     size = np.bincount(lab, minlength=ncomp)
-    if size.max(initial=0) <= NATURAL_ORDER_SCC_MAX:
-        # scipy numbers the components in reverse topological order (successors first);
-        # were it otherwise, only the fill would suffer, not the solution
-        perm = np.argsort(-lab, kind="stable")
-        rhs = np.column_stack([b[perm], np.ones(m)])
-        Mp = M[perm][:, perm]
-        if ncomp == m and (lab[src] >= lab[dst]).all():
-            # an acyclic chain (wlan-2 under a policy): upper triangular in that order,
-            # one compiled back substitution (3x faster than SuperLU without reordering)
-            Mc = Mp.tocsr()
+    if size.max(initial=0) > NATURAL_ORDER_SCC_MAX:
+        M = (sp.identity(m, format="csr") - C).tocsr()
+        del C
+        lu = spla.splu(M.tocsc(), **_SUPERLU_OPTIONS)
+        x = lu.solve(c)
+        x += lu.solve(c - M @ x)
+        if not certificate:
+            return x, None, None
+        return x, lu.solve(np.ones(m)), _residual_bound(M, x, c)
+    del size
+    idt = index_dtype(m + 1)
+    # scipy numbers the components in reverse topological order (successors first); were
+    # it otherwise, only the fill would suffer, not the solution
+    perm = np.argsort(-lab, kind="stable").astype(idt)
+    del lab
+    pos = np.empty(m, idt)
+    pos[perm] = np.arange(m, dtype=idt)
+    if rows is None:
+        Ap = C[perm]
+    else:
+        del C
+        Ap = A[rows[perm]]
+    Ap.indices = pos[Ap.indices].astype(Ap.indices.dtype, copy=False)
+    Ap.has_sorted_indices = False
+    Ap.sort_indices()
+    Mp = (sp.identity(m, format="csr", dtype=float) - Ap).tocsr()
+    del Ap
+    Mp.sort_indices()
+    if certificate:
+        rhs = np.empty((m, 2))
+        rhs[:, 0] = c[perm]
+        rhs[:, 1] = 1.0
+    else:
+        rhs = c[perm]
+    if ncomp == m and (Mp.indices >= np.repeat(np.arange(m, dtype=idt),
+                                               np.diff(Mp.indptr))).all():
+        # an acyclic chain (wlan-2 under a policy): upper triangular in that order, one
+        # compiled back substitution
+        def solve(r, T=Mp):
+            return spla.spsolve_triangular(T, r, lower=False)
+    else:
+        MT = sp.csc_matrix((Mp.data, Mp.indices, Mp.indptr), shape=(m, m))
+        lu = spla.splu(MT, permc_spec="NATURAL", **_SUPERLU_OPTIONS)
+        del MT
 
-            def solve(r):
-                return spla.spsolve_triangular(Mc, r, lower=False)
-        else:
-            solve = spla.splu(Mp.tocsc(), permc_spec="NATURAL").solve
-        sol = solve(rhs)
-        # one step of iterative refinement of the solution (a solve with the factors at
-        # hand): policy iteration's certificate starts from this value, and a residual
-        # above its rounding slack costs ~100 verification steps (wlan-2 Rmax)
-        sol[:, 0] += solve(rhs[:, 0] - Mp @ sol[:, 0])
-        out = np.empty_like(sol)
-        out[perm] = sol
-        return out[:, 0].copy(), out[:, 1].copy()
-    lu = spla.splu(M)
-    x = lu.solve(b)
-    x += lu.solve(b - M @ x)
-    return x, lu.solve(np.ones(m))
+        def solve(r):
+            return lu.solve(r, trans="T")
+    sol = solve(rhs)
+    del rhs
+    # one step of iterative refinement of the solution (a solve with the factors at hand):
+    # policy iteration's certificate starts from this value, and a residual above its
+    # rounding slack costs ~100 verification steps (wlan-2 Rmax)
+    cp = c[perm]
+    xp = sol[:, 0].copy() if certificate else sol
+    xp += solve(cp - Mp @ xp)
+    rmax = _residual_bound(Mp, xp, cp) if certificate else None
+    del Mp, solve
+    x = np.empty(m)
+    x[perm] = xp
+    if not certificate:
+        return x, None, None
+    w = np.empty(m)
+    w[perm] = sol[:, 1]
+    return x, w, rmax
 
 
 def elimination_solve(system: System):
@@ -390,6 +465,24 @@ def evaluate_policy(system: System, choice: np.ndarray):
     return sub
 
 
+def _policy_values(system: System, choice: np.ndarray) -> np.ndarray:
+    """The values of a policy (local row ``choice`` per state): the solution of its chain,
+    without the linear solve's certificate (policy iteration certifies its final values
+    with :func:`certify`; an evaluation only has to be accurate enough to improve on)."""
+    rows = system.gs[:-1] + choice
+    m = system.m
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            if m <= DENSE_LINEAR_MAX:
+                sub = evaluate_policy(system, choice)
+                M = np.eye(m) - sub.A.toarray()
+                return np.linalg.solve(M, sub.b)
+            return _sparse_lu_solve(system.A, system.b, rows, certificate=False)[0]
+    except (RuntimeError, Warning, MemoryError, np.linalg.LinAlgError) as e:
+        raise NumericalError(f"policy evaluation failed: {e}") from None
+
+
 def policy_iteration(system: System, opt, choice: np.ndarray, env):
     """Howard's policy iteration from a proper policy; switches only on strict improvement.
     Returns ``(x, choice, iterations)``; NotConvergedError after ``env.max_iterations``
@@ -398,8 +491,7 @@ def policy_iteration(system: System, opt, choice: np.ndarray, env):
     choice = choice.astype(np.int64, copy=True)
     gain = 0.0
     for k in range(1, env.max_iterations + 1):
-        sub = evaluate_policy(system, choice)
-        x, _ = linear_solve(sub, env)
+        x = _policy_values(system, choice)
         if not np.isfinite(x).all():
             raise NumericalError("policy evaluation failed (improper policy?)")
         q = bell.q(x)
