@@ -270,3 +270,116 @@ def test_qvbs_thin_models_as_the_general_step(rel, consts, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")     # the models' deadlock warnings
         assert load_prism(path, consts).n_states == a.n_states
+
+
+# ----------------------------------------------------------------------------- speculation
+# Levels that repeat with a shift (brp's: every 12 levels the same states with i up by 2)
+# are guessed many at a time (_thin.predict) and checked in one expansion
+# (builder._spec_step): only the prefix of the guess that breadth-first exploration finds
+# is kept.
+
+
+def _periodic(seed, n_max=300):
+    """A program whose levels repeat with a shift (a counter x advanced once per cycle of
+    c) and random events that break the pattern: thresholds (atoms changing truth value),
+    jumps to constants (merging with known states), jumps ahead, steps back."""
+    import random
+    r = random.Random(seed)
+    C, N = r.randint(2, 5), r.randint(100, n_max)
+    lines = [r.choice(["dtmc", "mdp"]), "module m", f"  x : [0..{N}] init 0;",
+             f"  c : [0..{C - 1}] init 0;", "  y : [0..3] init 0;"]
+    lines += [f"  [] c={k} -> (c'={k + 1});" for k in range(C - 1)]
+    lines.append(f"  [] c={C - 1} & x<{N} -> (c'=0) & (x'=x+1);")
+    for _ in range(r.randint(1, 4)):
+        k, a, p = r.randrange(C), r.randrange(N), r.choice([0.5, 0.25, 0.9])
+        kind = r.randrange(4)
+        if kind == 0:
+            lines.append(f"  [] c={k} & x>={a} & y<3 -> {p}:(y'=y+1) + {1 - p}:"
+                         f"(c'={r.randrange(C)});")
+        elif kind == 1:
+            lines.append(f"  [] c={k} & y=0 & x<{a} -> {p}:(x'={r.randrange(N)}) + {1 - p}:"
+                         f"(y'=1);")
+        elif kind == 2:
+            b = r.randint(2, 40)
+            lines.append(f"  [] c={k} & x<={N - b} & y={r.randrange(3)} -> (x'=x+{b}) & "
+                         f"(y'=y+1);")
+        else:
+            b = r.randint(1, 30)
+            lines.append(f"  [] c={k} & x>={b} & y>0 -> (x'=x-{b}) & (y'=y-1);")
+    lines += ["endmodule", 'rewards "r"', "  [] c=0 : 1;", "  y>1 : 2;", "endrewards",
+              f'label "end" = x={N};']
+    return "\n".join(lines) + "\n"
+
+
+def _spec_outcomes(monkeypatch):
+    """Record (levels kept, levels guessed) of every speculative step."""
+    out = []
+    real = builder._spec_step
+
+    def recording(*a, **k):
+        r = real(*a, **k)
+        out.append(None if r is None else (r[2], r[3]))
+        return r
+    monkeypatch.setattr(builder, "_spec_step", recording)
+    return out
+
+
+def test_speculation_builds_the_general_steps_model(monkeypatch):
+    used = 0
+    for seed in range(10):
+        out = _spec_outcomes(monkeypatch)
+        a, b, _, infos = _both(_periodic(seed), monkeypatch=monkeypatch)
+        _assert_same(a, b, infos)
+        used += any(o is not None and o[0] > 0 for o in out)
+    assert used >= 5, "speculation was hardly used"
+
+
+def test_wrong_guesses_are_cut_to_their_right_prefix(monkeypatch):
+    """Guesses spoiled on purpose (a level reversed, a state dropped, a state moved to the
+    next level): the check keeps exactly the levels exploration finds, so the model is
+    still the general step's -- with some guesses kept in part, some not at all."""
+    rng = np.random.default_rng(1)
+    real = builder.predict
+
+    def spoiled(plan, hist, budget):
+        g = real(plan, hist, budget)
+        if g is None or len(g[4]) < 3:
+            return g
+        XA, keyA, d, K, ps = g
+        XA, keyA, ps = XA.copy(), keyA.copy(), list(ps)
+        q = int(rng.integers(len(ps) - 2))          # never the last level (``level``)
+        lo = sum(ps[:q])
+        hi = lo + ps[q]
+        mode = int(rng.integers(3))
+        if mode == 0:
+            XA[lo:hi], keyA[lo:hi] = XA[lo:hi][::-1].copy(), keyA[lo:hi][::-1].copy()
+        elif hi - lo >= 2 and mode == 1:
+            XA, keyA = np.delete(XA, lo, axis=0), np.delete(keyA, lo)
+            ps[q] -= 1
+        elif hi - lo >= 2:
+            ps[q] -= 1
+            ps[q + 1] += 1
+        return XA, keyA, d, K, ps
+    kept = []
+    for seed in range(12):
+        out = _spec_outcomes(monkeypatch)
+        monkeypatch.setattr(builder, "predict", spoiled)
+        a, b, _, infos = _both(_periodic(seed), monkeypatch=monkeypatch)
+        _assert_same(a, b, infos)
+        kept += [o for o in out if o is not None]
+    assert any(0 < j < k for j, k in kept), "no guess was kept in part"
+    assert any(j == 0 for j, _ in kept), "no guess was refused"
+
+
+def test_brp_levels_are_guessed(monkeypatch):
+    path = QVBS / "dtmc/brp/brp.prism"
+    if not path.exists():
+        pytest.skip(f"QVBS sources not found at {QVBS}")
+    out = _spec_outcomes(monkeypatch)
+    a, b, _, infos = _both(parse_prism(path.read_text(), source=str(path)),
+                           {"N": 64, "MAX": 3}, monkeypatch=monkeypatch)
+    _assert_same(a, b, infos)
+    assert a.n_states == 3526                  # brp's index.json (Storm)
+    # most levels come from guesses that were right
+    kept = sum(o[0] for o in out if o is not None)
+    assert kept >= 0.5 * infos[1].n_levels, (kept, infos[1].n_levels)

@@ -57,6 +57,11 @@ THIN_DEPTH = 64
 THIN_BUDGET = 8192
 #: levels are cut down to their fresh states every THIN_EVERY levels
 THIN_EVERY = 2
+#: speculation on levels that repeat with a shift (see predict): periods of up to
+#: SPEC_PERIOD levels; between SPEC_MIN and SPEC_MAX guessed states per step
+SPEC_PERIOD = 32
+SPEC_MIN = 2048
+SPEC_MAX = 1 << 16
 #: compile-time limits (beyond them the general step is used throughout)
 MAX_GLOBAL = 4096            # global updates
 MAX_CELLS = 400_000          # atoms x global updates (the guard matrix)
@@ -173,8 +178,10 @@ class ThinPlan:
         of every transition, ordered by parent, then by choice, then by update
         (zero-probability updates dropped; a deadlock gets a self-loop, update index
         ``self.n_global``)."""
+        return self._expand(X, _dot(X, self.M))
+
+    def _expand(self, X: np.ndarray, V: np.ndarray):
         m = X.shape[0]
-        V = _dot(X, self.M)
         cols = None
         nfa = self.n_fn_atoms
         if nfa:
@@ -240,6 +247,56 @@ class ThinPlan:
         idx += (ts * self.width)[:, None]
         return ts, tu, V.take(idx), p
 
+    def shifted(self, X: np.ndarray, d: np.ndarray, K: int):
+        """The expansion of rows ``X`` and of their shifts ``X + j d`` (j = 1..K) at once,
+        when the plan is linear (no closures): the atoms, hence the enabled updates and
+        their probabilities, are those of ``X`` as long as no atom changes its truth
+        value, and a successor of ``X + j d`` is ``X``'s successor plus ``j`` times the
+        update's shift (a variable assigned a constant does not move).  Returns (parent
+        row, global update, successor key, the key's shift per j, probability) of X's
+        transitions (as :meth:`expand`) and the largest K' <= K for which this holds
+        (successors in range); or None (K' = 0)."""
+        V = _dot(X, self.M)
+        df = np.zeros(self.n1)
+        df[:self.nv] = d
+        dM = np.dot(df, self.M)                 # the shift of every column of V
+        c = np.flatnonzero(dM[:self.na])
+        if c.size:
+            # atom v + j dm <= 0 (integers) keeps its truth value while
+            #   dm > 0, v <= 0:  j <= floor(-v / dm);   dm < 0, v > 0:  j <= ceil(v / -dm) - 1
+            v = V[:, c].astype(np.int64)
+            dm = dM[c].astype(np.int64)
+            big = np.int64(K)
+            with np.errstate(divide="ignore"):
+                lim = np.where(dm > 0, np.where(v <= 0, (-v) // np.maximum(dm, 1), big),
+                               np.where(v > 0, -((-v) // np.maximum(-dm, 1)) - 1, big))
+            K = min(K, int(lim.min()))
+        if K < 1:
+            return None
+        ts, tu, Xc, p = self._expand(X, V)
+        D = dM.take(self.SRC.take(tu, axis=0))  # (transitions, n1): the successors' shifts
+        if not self.range_safe:
+            self.check(Xc)
+            Xs, Ds = Xc[:, :self.nv], D[:, :self.nv]
+            up, dn = Ds > 0, Ds < 0
+            if up.any():
+                K = min(K, int(((self.highf - Xs)[up] // Ds[up]).min()))
+            if dn.any():
+                K = min(K, int(((Xs - self.lowf)[dn] // -Ds[dn]).min()))
+            if K < 1:
+                return None
+        if self.key_weights is not None:
+            k = np.dot(Xc, self.key_weights).astype(np.int64)
+            dk = np.dot(D, self.key_weights).astype(np.int64)   # the ones column: 0
+        else:
+            k = self.keys(Xc)
+            dk = (D[:, :self.nv].astype(np.int64) << self.shift).sum(axis=1)
+        return ts, tu, k, dk, p, K
+
+    def key_shift(self, d: np.ndarray) -> int:
+        """The change of a packed key when the variables change by ``d``."""
+        return int((d.astype(np.int64) << self.shift).sum())
+
     @staticmethod
     def _call(fn, cols):
         try:
@@ -277,6 +334,46 @@ class ThinPlan:
         h = k.view(np.uint64) * _GOLDEN
         h >>= _SLOT_SHIFT
         return h
+
+
+def predict(plan: ThinPlan, hist: list, budget: int):
+    """A guess of the breadth-first levels after ``hist[-1]`` (``hist``: the last levels,
+    packed rows, oldest first) when the last 2P levels repeat with a constant shift ``d``
+    of the variables, ``L[t-P+q] = L[t-2P+q] + d`` state for state (q = 1..P), for the
+    smallest such period P <= SPEC_PERIOD (brp's levels do, P = 12, ``i`` up by 2): the
+    pattern continued, ``L[t+(j-1)P+q] = L[t-P+q] + j d`` for j = 1..K, as many periods as
+    fit in ``budget`` states with every value in its range.  Returns (the rows ``X`` of
+    the last P levels, their packed keys, d, K, the P level sizes) or None.  Only a guess:
+    builder._spec_step checks it against the real successors."""
+    if plan.n_fn_atoms or plan.fn_vals or plan.FCOL is not None:
+        return None                 # ThinPlan.shifted needs everything linear
+    sizes = [h.shape[0] for h in hist]
+    L = len(sizes)
+    cands = [P for P in range(1, min(SPEC_PERIOD, (L - 1) // 2) + 1)
+             if sizes[L - P:] == sizes[L - 2 * P:L - P]]
+    if not cands:
+        return None
+    P_max = cands[-1]
+    packed = np.concatenate(hist[L - 2 * P_max:])
+    Xh = plan.decode(packed)
+    ends = np.cumsum(sizes[L - 2 * P_max:])
+    n = Xh.shape[0]
+    for P in cands:
+        a = n - int(ends[-P - 1])             # states in the last P levels
+        A, B = Xh[n - a:, :plan.nv], Xh[n - 2 * a:n - a, :plan.nv]
+        d = A[0] - B[0]
+        if not (A - B == d).all():
+            continue
+        K = max(1, budget // a)
+        up, dn = d > 0, d < 0
+        if up.any():
+            K = min(K, int(((plan.highf[up] - A[:, up].max(axis=0)) // d[up]).min()))
+        if dn.any():
+            K = min(K, int(((A[:, dn].min(axis=0) - plan.lowf[dn]) // -d[dn]).min()))
+        if K < 1:
+            return None
+        return Xh[n - a:], packed[n - a:, 0], d, K, sizes[L - P:]
+    return None
 
 
 #: OpenBLAS runs a product of m x k and k x n on several threads above m n k = 2^18; on a

@@ -45,6 +45,9 @@ from ..pctl.propfile import _coerce
 from . import ast as P
 from ._compile import CExpr, Compiler
 from ._thin import (
+    SPEC_MAX,
+    SPEC_MIN,
+    SPEC_PERIOD,
     THIN_BUDGET,
     THIN_CELLS,
     THIN_DEPTH,
@@ -54,6 +57,7 @@ from ._thin import (
     ThinPlan,
     _conjuncts,
     compile_thin,
+    predict,
 )
 
 __all__ = ["BuildInfo", "PrismWarning", "build_program", "constant_values"]
@@ -922,19 +926,47 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
             1, (thin.na + thin.n_fn_atoms) * thin.n_global))
         if thin.max_level < 1:
             thin = None
+    hist: list = []               # the last breadth-first levels (thin steps), for predict
+    spec_budget, spec_wait, spec_backoff = SPEC_MIN, 0, 1
     while at < level.shape[0] or next_level:
         if at >= level.shape[0]:
             level, at, next_level = (next_level[0] if len(next_level) == 1 else np.concatenate(next_level)), 0, []
             info.n_levels += 1
         if thin is not None and at == 0 and level.shape[0] <= thin.max_level:
-            try:
-                step = _thin_step(thin, prog, level, base, n_states, known, is_dtmc, trew,
-                                  group_action, dead_group)
-            except Fallback:
-                thin = None       # the general step takes over from this level (and reports)
-            else:
-                (n_rows, counts, col_ids, prob_t, n_choice, r_grp, rew_t, dead_ids, new_keys,
-                 new_ids, new_rows, nxt, n_new_levels, n_over) = step
+            if not hist or hist[-1] is not level:
+                hist = [level]        # the levels explored the thin way just before this one
+            step = None
+            if spec_wait:
+                spec_wait -= 1
+            elif len(hist) >= 3:
+                # levels that repeat with a shift: guess many of the next ones and check
+                # them in one expansion (_spec_step)
+                guess = predict(thin, hist, spec_budget)
+                if guess is not None:
+                    try:
+                        got = _spec_step(thin, prog, level, *guess, base, n_states, known,
+                                         is_dtmc, trew, group_action, dead_group)
+                    except Fallback:
+                        got = None    # _thin_step decides (a guessed state may be garbage)
+                    if got is not None:
+                        step, levels, J, K = got     # a valid step, however many were right
+                    if got is None or J == 0:
+                        spec_wait, spec_backoff = spec_backoff, min(2 * spec_backoff, 64)
+                    else:
+                        spec_budget = min(2 * spec_budget, SPEC_MAX) if J == K else SPEC_MIN
+                        spec_backoff = 1
+            if step is None:
+                try:
+                    step, levels = _thin_step(thin, prog, level, base, n_states, known,
+                                              is_dtmc, trew, group_action, dead_group)
+                except Fallback:
+                    thin = None   # the general step takes over from this level (and reports)
+            if step is not None:
+                hist += levels
+                if len(hist) > 2 * SPEC_PERIOD + 1:
+                    del hist[:len(hist) - 2 * SPEC_PERIOD - 1]
+                (n_rows, counts, col_ids, prob_t, n_choice, r_grp, rew_t, dead_ids, n_over,
+                 new_keys, new_ids, new_rows, nxt, n_new_levels) = step
                 counts_l.append(counts)
                 cols_l.append(col_ids)
                 probs_l.append(prob_t)
@@ -1310,8 +1342,30 @@ def _thin_step(thin: ThinPlan, prog: _Program, level: np.ndarray, base: int, n_s
     rank = np.cumsum(real) - 1
     rsrc = rank[TP[sel]]
     tgt = node_id[sel]
-    tu = TU[sel]
-    prob = PR[sel]
+    rows = _thin_rows(thin, prog, R, rsrc, tgt, TU[sel], PR[sel], base, n_states + new.size,
+                      is_dtmc, trew,
+                      group_action, dead_group,
+                      lambda: np.concatenate([level, keys[:, None]])[np.flatnonzero(real)])
+    new_rows = keys[fn][:, None]
+    nxt = new_rows[n_inner:]
+    # the breadth-first levels of the new states (each a level of the general step)
+    level_starts = np.cumsum([0] + sizes)
+    per = np.bincount(np.searchsorted(level_starts, fn, "right"), minlength=depth + 1)[1:]
+    n_new_levels = int(np.count_nonzero(per))
+    ends = np.cumsum(per)
+    lo = max(0, depth - 2 * SPEC_PERIOD - 1)      # predict looks at the last levels only
+    levels = [new_rows[(ends[i - 1] if i else 0):ends[i]] for i in range(lo, depth - 1)]
+    levels.append(nxt)
+    return (*rows, uniq[new], ids[new], new_rows, nxt, n_new_levels), levels
+
+
+def _thin_rows(thin, prog, R, rsrc, tgt, tu, prob, base, n_id, is_dtmc, trew, group_action,
+               dead_group, explored):
+    """The rows of R explored states (ids base..) from their transitions in order (source
+    rank, target id, global update, probability), as the general step makes them: deadlock
+    self-loops, choices, overlapping DTMC commands, rewards (``explored()``: the states'
+    packed rows; ``n_id``: the states numbered after them).  Returns (R, counts, targets, probabilities, choices per state, choice
+    groups, rewards, deadlock ids, overlapping states)."""
     if not thin.may_zero:
         # deadlocks: explored states without a transition (a self-loop each)
         dead = np.flatnonzero(np.bincount(rsrc, minlength=R) == 0)
@@ -1342,24 +1396,129 @@ def _thin_step(thin: ThinPlan, prog: _Program, level: np.ndarray, base: int, n_s
     r_grp = thin.group[tu[starts]]
     dead = tu == thin.n_global
     dead_ids = base + rsrc[dead] if dead.any() else None
-    new_rows = keys[fn][:, None]
     rew_t = {}
     if trew:
-        rows = np.concatenate([level, keys[:, None]])[np.flatnonzero(real)]
+        rows = explored()
         for i, by_act in trew.items():
             r = _choice_rewards(by_act, r_grp, r_src, rows, prog.var, group_action,
                                 dead_group)
             rew_t[i] = np.bincount(r_src, weights=r / n_choice[r_src], minlength=R) \
                 if is_dtmc else r
-    nxt = new_rows[n_inner:]
-    # levels with new states (each a breadth-first level of the general step)
-    level_starts = np.cumsum([0] + sizes)
-    n_new_levels = int(np.count_nonzero(np.bincount(
-        np.searchsorted(level_starts, fn, "right"), minlength=1)))
-    n_id = n_states + new.size
     col_ids = tgt.astype(np.int32) if n_id < _INT32 else tgt
     return (R, counts, col_ids, prob, n_choice.astype(np.int32), r_grp, rew_t, dead_ids,
-            uniq[new], ids[new], new_rows, nxt, n_new_levels, n_over)
+            n_over)
+
+
+def _spec_step(thin: ThinPlan, prog: _Program, level: np.ndarray, XA: np.ndarray,
+               keyA: np.ndarray, d: np.ndarray, K: int, psizes: list, base: int,
+               n_states: int, known: _Known, is_dtmc: bool, trew: dict, group_action: list,
+               dead_group: int):
+    """Explore ``level`` and the guessed next levels (_thin.predict: the last P levels
+    ``XA`` shifted by ``j d``, j = 1..K; ``level`` is XA's last) in one expansion of
+    ``XA`` (ThinPlan.shifted), and keep the longest prefix of the guess that is what
+    breadth-first exploration finds.  Guessed level j+1 is right (given levels 1..j are)
+    when every successor of level j not known before is in a guessed level <= j+1 and the
+    states of guessed level j+1 occur first among level j's successors, in their order:
+    they are then exactly the first occurrences of level j's new successors.  The
+    explored states are ``level`` and the right guessed levels 1..J; the new successors
+    of level J (first occurrences, in order) form the next level.  Returns (the
+    _thin_step tuple, the levels found, J, the guessed levels) or None when no guessed
+    level is usable.  Fallback: the thin step must do this level."""
+    m0, a, P = level.shape[0], XA.shape[0], len(psizes)
+    got = thin.shifted(XA, d, K)
+    if got is None:
+        return None
+    tsA, tuA, kA, dkA, pA, K = got
+    j = np.arange(1, K + 1, dtype=np.int64)
+    # the guessed states (level-major), their levels 1..K P
+    gk = (keyA[None, :] + (j * thin.key_shift(d))[:, None]).ravel()
+    alev = np.repeat(np.arange(1, P + 1, dtype=np.int64), psizes)
+    glev = (((j - 1) * P)[:, None] + alev[None, :]).ravel()
+    ng = gk.size
+    gstart = np.zeros(K * P + 1, np.int64)
+    np.cumsum(np.tile(psizes, K), out=gstart[1:])
+    # they must be new and distinct: the guess ends before the first level that is not
+    order = np.argsort(gk, kind="stable")
+    sk = gk[order]
+    bad = known.lookup(gk) >= 0
+    bad[order[1:][sk[1:] == sk[:-1]]] = True
+    if bad.any():
+        K = int(glev[int(np.argmax(bad))]) - 1      # now a number of levels, not periods
+        if K < 1:
+            return None
+        ng = int(gstart[K])
+        gk, glev, gstart = gk[:ng], glev[:ng], gstart[:K + 1]
+        order = np.argsort(gk, kind="stable")
+        sk = gk[order]
+    else:
+        K = K * P
+    # the transitions: level's (XA's last m0 rows), then each guessed period's (XA's,
+    # shifted), cut to the guessed levels
+    c0 = int(np.searchsorted(tsA, a - m0))
+    nper = -(-K // P)                              # periods touched
+    jj = j[:nper]
+    ts = np.concatenate([tsA[c0:] - (a - m0),
+                         (m0 + (jj - 1) * a)[:, None] + tsA[None, :]], axis=None)
+    tu = np.concatenate([tuA[c0:], np.tile(tuA, nper)])
+    pr = np.concatenate([pA[c0:], np.tile(pA, nper)])
+    k = np.concatenate([kA[c0:], kA[None, :] + jj[:, None] * dkA[None, :]], axis=None)
+    plev = np.concatenate([np.zeros(tsA.size - c0, np.int64),
+                           (((jj - 1) * P)[:, None] + alev[tsA][None, :]).ravel()])
+    T = int(np.searchsorted(plev, K, "right"))
+    ts, tu, pr, k, plev = ts[:T], tu[:T], pr[:T], k[:T], plev[:T]
+    pos = np.searchsorted(sk, k)
+    pos[pos == ng] = 0
+    hit = sk[pos] == k
+    g = order[pos]                                 # the guessed state of a hit
+    tl = np.where(hit, glev[g], K + 2)
+    kid = np.full(T, -1, np.int64)
+    miss = np.flatnonzero(~hit)
+    kid[miss] = known.lookup(k[miss])
+    fresh = kid < 0
+    # level j + 1 is wrong where a new successor of level j is not guessed at <= j + 1 ...
+    J = K
+    wrong = np.flatnonzero(fresh & (tl > plev + 1))
+    if wrong.size:
+        J = min(J, int(plev[wrong[0]]))
+    # ... or a guessed state of level j + 1 does not occur first among level j's
+    # successors, in order
+    hi = np.flatnonzero(hit)
+    ug, fi = np.unique(g[hi], return_index=True)
+    first = np.full(ng, T, np.int64)
+    first[ug] = hi[fi]
+    ok = first < T
+    ok[ok] = plev[first[ok]] == glev[ok] - 1
+    inc = np.ones(ng, bool)
+    inc[1:] = first[1:] > first[:-1]
+    inc[gstart[:-1]] = True                        # order is checked within a level
+    ok &= inc
+    if not ok.all():
+        J = min(J, int(glev[int(np.argmin(ok))]) - 1)
+    ta = int(np.searchsorted(plev, J, "right"))    # the transitions of levels 0..J
+    nj = int(gstart[J])
+    R = m0 + nj
+    ids = kid[:ta]
+    acc = hit[:ta] & (tl[:ta] <= J)
+    ids[acc] = n_states + g[:ta][acc]
+    rest = np.flatnonzero(ids < 0)                 # new successors of level J: next level
+    uniq, fo, inv = np.unique(k[rest], return_index=True, return_inverse=True)
+    o = np.argsort(fo, kind="stable")
+    rank = np.empty(o.size, np.int64)
+    rank[o] = np.arange(o.size)
+    ids[rest] = n_states + nj + rank[inv.reshape(-1)]
+    nxt_keys = uniq[o]
+    rows = _thin_rows(thin, prog, R, ts[:ta], ids, tu[:ta], pr[:ta], base,
+                      n_states + nj + nxt_keys.size, is_dtmc, trew, group_action, dead_group,
+                      lambda: np.concatenate([level, gk[:nj, None]]))
+    new_keys = np.concatenate([gk[:nj], nxt_keys])
+    new_rows = new_keys[:, None]
+    nxt = new_rows[nj:]
+    lo = max(0, J - 2 * SPEC_PERIOD)
+    levels = [new_rows[gstart[i]:gstart[i + 1]] for i in range(lo, J)] + [nxt]
+    n_new_levels = J + (1 if nxt_keys.size else 0)
+    step = (*rows, new_keys, n_states + np.arange(new_keys.size), new_rows, nxt,
+            n_new_levels)
+    return step, levels, J, K
 
 
 def _dense(src, key):
