@@ -114,3 +114,23 @@ def test_valuations_store_narrow_integers_and_give_int64():
     assert v.row(1) == {"x": 120, "y": 5, "b": False, "big": 2**40}
     assert not v["x"].flags.writeable
     assert v.subset(np.array([2, 0]))["y"].tolist() == [40000, -300]
+
+
+@pytest.mark.parametrize("longest", [2, 8, 9, 40])
+def test_row_sums_are_reduceats_bit_for_bit(longest):
+    """The validation's row sums (models.model._row_sums) are numpy's own
+    ``np.add.reduceat`` bit for bit (the normalisation divides by them), for int32 and
+    int64 row pointers, rows of every length up to ``longest``, the last row long or not."""
+    from mcadas.models.model import _row_sums
+    rng = np.random.default_rng(longest)
+    for trial in range(60):
+        nnz = rng.integers(1, longest + 1, int(rng.integers(1, 300)))
+        if trial % 2:
+            nnz[-1] = longest
+        ip = np.zeros(nnz.size + 1, np.int64)
+        np.cumsum(nnz, out=ip[1:])
+        data = rng.random(ip[-1]) * 10.0 ** rng.integers(-9, 2, ip[-1])
+        for dt in (np.int32, np.int64):
+            want = np.add.reduceat(data, ip[:-1].astype(dt))
+            got = _row_sums(data, ip.astype(dt), np.diff(ip.astype(dt)))
+            assert np.array_equal(got, want)

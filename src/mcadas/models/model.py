@@ -289,8 +289,9 @@ class Model(ModelStructure):
             raise ModelError(
                 f"probability {float(data[k])!r} out of [0, 1] in row {r} (state {s}) "
                 f"towards state {P.indices[k]}", row=r, state=s)
-        sums = np.add.reduceat(data, P.indptr[:-1]) if R and data.size else np.zeros(R)
-        dev = np.abs(sums - 1.0)
+        sums = _row_sums(data, P.indptr, row_nnz) if R and data.size else np.zeros(R)
+        dev = sums - 1.0
+        np.abs(dev, out=dev)
         if R and (dev > self.row_tolerance).any():
             r = int(np.flatnonzero(dev > self.row_tolerance)[0])
             s = int(np.searchsorted(gs, r, side="right") - 1)
@@ -312,6 +313,8 @@ class Model(ModelStructure):
                 for k in range(0, pos.size, 1 << 20):      # in slices: small temporaries
                     at = pos[k:k + (1 << 20)]
                     data[at] /= sums[np.searchsorted(P.indptr, at, side="right") - 1]
+        # the checks' state-sized temporaries go before labels and rewards are copied
+        del counts, row_nnz, empty_groups, empty_state, bad_rows, sums, dev
         object.__setattr__(self, "transitions", P)
         object.__setattr__(self, "group_starts", _readonly(gs))
         object.__setattr__(self, "n_fixed_deadlocks", fixed)
@@ -503,6 +506,41 @@ class Model(ModelStructure):
                     attrs["action"] = self.action_labels[r]
             g.add_edge(s, t, **attrs)
         return g
+
+
+def _row_sums(data: np.ndarray, indptr: np.ndarray, nnz: np.ndarray) -> np.ndarray:
+    """``np.add.reduceat(data, indptr[:-1])`` bit for bit, without reduceat's cost of about
+    0.3 us per row (1.6 s on 5M rows; twice that with int32 ``indptr``).  numpy reduces a
+    row of n <= 8 entries as ``a0 + (a1 + a2 + ... )``, summed left to right: done here for
+    all rows at once, one pass per entry position; longer rows (and empty ones, which
+    reduceat reads differently) go through reduceat itself.  ``nnz``: the row lengths."""
+    start = indptr[:-1]
+    if nnz.size and nnz.min() == 0:
+        return np.add.reduceat(data, start.astype(np.int64))
+    sums = data[start]
+    rows = np.flatnonzero(nnz >= 2)
+    if rows.size:
+        first = start[rows]
+        rest = data[first + 1]
+        for t in range(2, 8):
+            sel = np.flatnonzero(nnz[rows] > t)
+            if not sel.size:
+                break
+            rest[sel] += data[first[sel] + t]
+        sums[rows] += rest
+        del rest, first
+    long = np.flatnonzero(nnz > 8)
+    if long.size:
+        lo = start[long].astype(np.int64)
+        hi = lo + nnz[long]
+        last = hi[-1] == data.size           # reduceat's indices must be < data.size
+        pairs = np.empty(2 * (long.size - last), np.int64)
+        pairs[0::2], pairs[1::2] = lo[:long.size - last], hi[:long.size - last]
+        if pairs.size:
+            sums[long[:long.size - last]] = np.add.reduceat(data, pairs)[0::2]
+        if last:
+            sums[long[-1]] = np.add.reduceat(data, lo[-1:])[0]
+    return sums
 
 
 def _fix_deadlocks(P, gs, action_labels, empty_state):

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from .._memory import release_free_heap
 from ..errors import PrismError, UnsupportedError
 from ..models import Dtmc, IntervalModel, Mdp, Model, RewardModel, Valuations
 from ..pctl import ast as A
@@ -588,14 +589,21 @@ def _merge(k1, i1, k2, i2):
 
 
 class _States:
-    """The packed rows of all states found so far, by id (grows by doubling)."""
+    """The packed rows of all states found so far, by id: one-word states as the pieces
+    added (joined once at the end, without a grown copy), wider ones in one array grown by
+    doubling (read during exploration: the general step's collision check)."""
 
     def __init__(self, words: int):
-        self.data = np.zeros((1024, words), np.int64)
+        self.pieces: list | None = [] if words == 1 else None
+        self.data = np.zeros((0 if words == 1 else 1024, words), np.int64)
         self.n = 0
 
     def extend(self, rows: np.ndarray):
         need = self.n + rows.shape[0]
+        if self.pieces is not None:
+            self.pieces.append(rows)
+            self.n = need
+            return
         if need > self.data.shape[0]:
             cap = max(need, 2 * self.data.shape[0])
             new = np.zeros((cap, self.data.shape[1]), np.int64)
@@ -605,6 +613,11 @@ class _States:
         self.n = need
 
     def rows(self) -> np.ndarray:
+        """All rows (once: the pieces are freed as they are joined)."""
+        if self.pieces is not None:
+            self.data = _join(self.pieces, np.int64) if self.pieces else \
+                np.zeros((0, 1), np.int64)
+            self.pieces = None
         return self.data[:self.n]
 
 
@@ -1166,7 +1179,9 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
         bar.update(base, n_states)
     bar.close()
     del known                     # the lookup structure is not needed any more
+    release_free_heap()           # the exploration's freed scratch arrays, before the model
     packed = states.rows()
+    del states
     n = packed.shape[0]
     cols_all = _Cols(packed, prog.var)
     labels = {}
@@ -1211,11 +1226,11 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
     n_id = min(_INT32, n_states)
     col = _join(cols_l, np.int32 if n_id < _INT32 else np.int64)
     prob = _join(probs_l, np.float64)
-    counts = _join(counts_l, np.int64)
+    counts = _join(counts_l, np.int32)
     vals = None
     if valuations:
-        vals = Valuations(tuple(v.name for v in prog.vars),
-                          {v.name: _column(packed, v) for v in prog.vars})
+        vals = Valuations(tuple(v.name for v in prog.vars), _columns(packed, prog.vars))
+    del packed                    # the states' rows: decoded into labels, rewards, valuations
     if info.n_overlapping:
         msg = (f"{prog.source}: {info.n_overlapping} states have several enabled commands; "
                f"as in PRISM, they are chosen uniformly at random")
@@ -1247,13 +1262,16 @@ def _build_program(program, constants, *, fix_deadlocks, valuations, info, progr
                                 _csr(counts, col, prob[:, 1].copy(), n),
                                 group_starts=gs, initial_states=init_ids, labels=labels,
                                 rewards=rew_models, valuations=vals, action_labels=acts)
-    elif is_dtmc:
-        model = Dtmc(_csr(counts, col, prob, n), initial_states=init_ids, labels=labels,
-                     rewards=rew_models, valuations=vals)
     else:
-        model = Mdp(_csr(counts, col, prob, n), group_starts=gs,
-                    initial_states=init_ids, labels=labels, rewards=rew_models,
-                    valuations=vals, action_labels=acts)
+        mat = _csr(counts, col, prob, n)
+        del counts, col, prob     # (the matrix holds col and prob)
+        if is_dtmc:
+            model = Dtmc(mat, initial_states=init_ids, labels=labels, rewards=rew_models,
+                         valuations=vals)
+        else:
+            model = Mdp(mat, group_starts=gs, initial_states=init_ids, labels=labels,
+                        rewards=rew_models, valuations=vals, action_labels=acts)
+        del mat
     info.seconds = time.perf_counter() - t0
     model.__dict__["_prism"] = {"constants": dict(prog.constants),
                                 "formulas": dict(program.formulas), "info": info}
@@ -1440,7 +1458,8 @@ def _spec_step(thin: ThinPlan, prog: _Program, level: np.ndarray, XA: np.ndarray
     # they must be new and distinct: the guess ends before the first level that is not
     order = np.argsort(gk, kind="stable")
     sk = gk[order]
-    bad = known.lookup(gk) >= 0
+    bad = np.empty(gk.size, bool)
+    bad[order] = known.lookup(sk) >= 0         # (sorted queries: cache-friendly searches)
     bad[order[1:][sk[1:] == sk[:-1]]] = True
     if bad.any():
         K = int(glev[int(np.argmax(bad))]) - 1      # now a number of levels, not periods
@@ -1473,7 +1492,9 @@ def _spec_step(thin: ThinPlan, prog: _Program, level: np.ndarray, XA: np.ndarray
     tl = np.where(hit, glev[g], K + 2)
     kid = np.full(T, -1, np.int64)
     miss = np.flatnonzero(~hit)
-    kid[miss] = known.lookup(k[miss])
+    if miss.size:
+        mo = np.argsort(k[miss])
+        kid[miss[mo]] = known.lookup(k[miss[mo]])
     fresh = kid < 0
     # level j + 1 is wrong where a new successor of level j is not guessed at <= j + 1 ...
     J = K
@@ -1546,17 +1567,36 @@ def _join(parts: list, dtype) -> np.ndarray:
     return out
 
 
-def _column(packed: np.ndarray, v: _Var) -> np.ndarray:
-    """One variable's values for all states, in the narrowest type of its range."""
-    raw = (packed[:, v.word] >> v.shift) & v.mask
+def _column_type(v: _Var):
+    """The narrowest type of a variable's values."""
     if v.kind == "bool":
-        return raw.astype(bool)
+        return np.bool_
     for t in (np.int8, np.int16, np.int32, np.int64):
         if np.iinfo(t).min <= v.low and max(v.high, v.high - v.low) <= np.iinfo(t).max:
-            break
-    out = raw.astype(t)
-    out += t(v.low)
+            return t
+    return np.int64
+
+
+def _columns(packed: np.ndarray, variables) -> dict:
+    """Every variable's values for all states, each in the narrowest type of its range,
+    decoded in row blocks (a block of packed rows stays in cache for all variables)."""
+    n = packed.shape[0]
+    out = {v.name: np.empty(n, _column_type(v)) for v in variables}
+    raw = np.empty(min(n, _DECODE_BLOCK), np.int64)
+    for lo in range(0, n, _DECODE_BLOCK):
+        hi = min(n, lo + _DECODE_BLOCK)
+        r = raw[:hi - lo]
+        for v in variables:
+            np.right_shift(packed[lo:hi, v.word], v.shift, out=r)
+            r &= v.mask
+            col = out[v.name][lo:hi]
+            col[...] = r                      # (bool: nonzero; ints: exact, the offset next)
+            if v.kind != "bool" and v.low:
+                col += col.dtype.type(v.low)
     return out
+
+
+_DECODE_BLOCK = 1 << 16
 
 
 def _csr(counts, col, prob, ncols):
@@ -1565,7 +1605,7 @@ def _csr(counts, col, prob, ncols):
     nrows = counts.size
     idx_dtype = np.int32 if ncols < _INT32 and len(col) < _INT32 else np.int64
     indptr = np.zeros(nrows + 1, idx_dtype)
-    np.cumsum(counts, out=indptr[1:])
+    np.cumsum(counts, dtype=idx_dtype, out=indptr[1:])
     m = sp.csr_matrix((prob, col.astype(idx_dtype, copy=False), indptr),
                       shape=(nrows, ncols))
     m._mcadas_owned = True
