@@ -12,7 +12,8 @@
    check only every few steps, what the solver's lower iterate of a maximising nature does)
    with how far they lag the exact iterate after the 100 iterations, and the whole robust
    solve of ``Pminmax [phi U target]`` with and without them (time of the iteration phase
-   per iteration against one nominal step).  Section 1 measures CPU time (process time),
+   per iteration against one nominal iteration, measured alternately: the target, <= 3x,
+   is on this number).  Section 1 measures CPU time (process time),
    not wall time.  The script runs against older code too (``PYTHONPATH=<old>/src``): the
    lines it cannot measure there are left out, for before/after runs.
 2. The headline robust synthesis, ``robust_synthesize`` (what ``mcadas adas synthesize
@@ -117,12 +118,14 @@ def step_ratio(imdp, label, repeat=20, iters=100):
     return it_rob / it_nom
 
 
-def solve_ratio(imdp, label, repeat=2):
+def solve_ratio(imdp, label, repeat=3):
     """The robust reachability solve (interval iteration, robust steps on both sides, then
     the exact certification) with the amortised lower iterate and without it (the exact
     cached steps on both sides; iterations of both sides are counted once).  The cost per
-    iteration counts the whole iteration phase: robust steps, certification, bookkeeping., CPU time, best of ``repeat`` alternating runs, against
-    the nominal Bellman step of the same matrix: the cost per iteration of the whole solve.
+    iteration counts the whole iteration phase (robust steps, checks and repairs, tests,
+    certification, bookkeeping: everything after the graph precomputations), in CPU time,
+    against one nominal iteration ``x <- step(x)`` on the same matrix (100 of them per
+    run); best of ``repeat`` runs, the nominal and the robust runs alternating.
     """
     import mcadas.engine.robust as er
 
@@ -131,8 +134,8 @@ def solve_ratio(imdp, label, repeat=2):
     u = rng.random(n)
     target, phi = u < 0.01, u < 0.98          # 2% of the states fail
     nominal = Bellman(make_system(imdp.nominal(), np.ones(n, bool), np.zeros(n)), "min")
-    x = rng.random(n)
-    t_nom, _ = _cpu_best_of(lambda: nominal(x), 20)
+    x0 = target.astype(float)
+    t_nom = float("inf")
     best = {}
     res = {}
     it_phase = {}
@@ -149,6 +152,7 @@ def solve_ratio(imdp, label, repeat=2):
     try:
         for _ in range(repeat):
             for amort in (False, True):
+                t_nom = min(t_nom, _iterate(nominal, x0.copy(), target, 100))
                 er._AMORTISE = amort
                 spent.clear()
                 t0 = time.process_time()
@@ -163,19 +167,19 @@ def solve_ratio(imdp, label, repeat=2):
         print(f"  solve: {res[True].method} (no iteration)")
         return
     print(f"  solve Pminmax [phi U target] (target 1%, not phi 2% of the states): nominal "
-          f"Bellman step "
-          f"{t_nom * 1e3:.2f} ms")
+          f"iteration {t_nom * 1e3:.2f} ms")
     for amort, name in ((False, "exact steps, both sides"), (True, "amortised lower side")):
         r = res[amort]
         ti = it_phase[amort]
         print(f"    {name:24s} {best[amort]:6.2f} s (iteration phase {ti:6.2f} s, the rest "
               f"graph precomputations), {r.iterations:4d} iterations, "
               f"{ti / r.iterations * 1e3:7.2f} ms/it "
-              f"({ti / r.iterations / t_nom:.2f}x a nominal step), {r.method}, "
-              f"max gap {float(np.max(r.upper - r.lower)):.1e}")
+              f"({ti / r.iterations / t_nom:.2f}x a nominal iteration; target <= 3x), "
+              f"{r.method}, max gap {float(np.max(r.upper - r.lower)):.1e}")
     d = float(np.max(np.abs(res[True].values - res[False].values)))
     print(f"    values differ by at most {d:.1e}; bounds overlap: "
           f"{bool((res[True].lower <= res[False].upper + 1e-12).all() and (res[False].lower <= res[True].upper + 1e-12).all())}")
+    return it_phase[True] / res[True].iterations / t_nom
 
 
 def synthetic(n=200_000, seed=1):

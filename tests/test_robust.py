@@ -254,7 +254,7 @@ def test_qualitative_sets_are_the_states_of_value_0_and_1(seed, ctrl, nature):
     target[5] = True
     true = np.ones(6, bool)
     want = exhaustive(m, target, ctrl, nature)
-    kw = dict(ctrl_reach=ctrl == "max", nature_reach=nature == "max")
+    kw = {"ctrl_reach": ctrl == "max", "nature_reach": nature == "max"}
     no = R.robust_prob0(m, true, target, **kw)
     yes = R.robust_prob1(m, true, target, no=no, **kw)
     np.testing.assert_array_equal(no, want <= 1e-9)
@@ -312,7 +312,7 @@ def test_qualitative_sets_on_a_long_chain(ctrl, nature, expected):
     goal = np.zeros(k + 2, bool)
     goal[k] = True
     true = np.ones(k + 2, bool)
-    kw = dict(ctrl_reach=ctrl == "max", nature_reach=nature == "max")
+    kw = {"ctrl_reach": ctrl == "max", "nature_reach": nature == "max"}
     no = R.robust_prob0(m, true, goal, **kw)
     yes = R.robust_prob1(m, true, goal, no=no, **kw)
     assert not no[:k + 1].any() and no[k + 1]
@@ -836,6 +836,42 @@ def test_cached_resolution_on_converging_iterates_and_wide_rows(nature):
     # and after convergence, the same vector again and again
     for _ in range(3):
         np.testing.assert_allclose(op.q_cached(limit, "s"), op.q(limit), rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("nature", ["min", "max"])
+def test_seeded_slot_equals_the_fresh_greedy(nature):
+    # the certification's exact steps start from a copy of another slot's resolution
+    # (seed_slot): every step must still be the exact robust step, and the source slot
+    # must not change with the copy
+    rng = np.random.default_rng(21)
+    m = random_interval_model(rng, 60, mdp=True, zero_lower=0.3)
+    op = R.RobustBellman(m, np.arange(m.n_choices), nature, "min")
+    x = rng.random(m.n_states)
+    for _ in range(5):
+        op(x, "src", stale=True)
+        x = 0.7 * x + 0.3 * rng.random(m.n_states)
+    before = op._slots["src"]["P"].data.copy()
+    op.seed_slot("copy", "src")
+    for it in range(25):
+        x = rng.random(m.n_states) if it % 6 == 2 else 0.5 * x + 0.05 * rng.random(m.n_states)
+        np.testing.assert_allclose(op.q_cached(x, "copy"), op.q(x), rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(op._slots["src"]["P"].data, before)
+
+
+def test_solve_with_known_successors_of_one_value_by_hand():
+    # state 0: to goals 1 and 2 in [0.1, 0.3] each, to the sink 3 in [0.2, 0.6], to itself
+    # in [0.1, 0.5] (a wide self-loop: iterated, on columns where the two goals share one).
+    # Max nature: goals 0.3 + 0.3, the rest 0.2 on the loop: x = 0.6 + 0.2 x, x = 0.75.
+    # Min nature: sink 0.6, loop 0.2, goals 0.1 + 0.1: x = 0.2 + 0.2 x, x = 0.25.
+    m = IntervalDtmc.from_arrays(4, [0, 0, 0, 0, 1, 2, 3], [1, 2, 3, 0, 1, 2, 3],
+                                 [0.1, 0.1, 0.2, 0.1, 1, 1, 1],
+                                 [0.3, 0.3, 0.6, 0.5, 1, 1, 1], initial_states=[0])
+    goal = np.array([False, True, True, False])
+    hi, lo = robust(m, goal, None, "max"), robust(m, goal, None, "min")
+    assert hi.method.startswith("interval") and lo.method.startswith("interval")
+    assert hi.lower[0] <= 0.75 <= hi.upper[0] and hi.upper[0] - hi.lower[0] <= 1e-9
+    assert lo.lower[0] <= 0.25 <= lo.upper[0] and lo.upper[0] - lo.lower[0] <= 1e-9
+    np.testing.assert_array_equal(hi.values[1:], [1, 1, 0])
 
 
 # ----------------------------------------------------------------------------- amortised steps

@@ -40,6 +40,7 @@ from .env import NumericResult, SolverEnv, resolve_env
 from .graph import _entry_positions as _positions
 from .graph import distinct, gather_rows, index_dtype, nnz_rows
 from .result import Accuracy
+from .system import _csr_matvec
 
 __all__ = [
     "RobustBellman",
@@ -271,7 +272,11 @@ class RobustBellman:
 
     def __init__(self, model: IntervalModel, rows: np.ndarray, nature: str,
                  ctrl: str | None = None,
-                 b: np.ndarray | None = None, entry_mask: np.ndarray | None = None):
+                 b: np.ndarray | None = None, entry_mask: np.ndarray | None = None,
+                 columns: tuple[np.ndarray, int] | None = None):
+        """``columns`` = (``col_of``, ``n_cols``): evaluate on vectors of length ``n_cols``
+        whose entry ``col_of[s]`` holds the value of state s (several states may share a
+        column, e.g. the known states of one value); :attr:`states` are then columns."""
         self.model = model
         self.nature = nature
         self.ctrl = ctrl
@@ -283,6 +288,10 @@ class RobustBellman:
         P = model.upper
         ind, lo, own = gather_rows(sp.csr_matrix((lo_all, P.indices, P.indptr),
                                                  shape=P.shape), rows)
+        n_cols = P.shape[1]
+        if columns is not None:
+            col_of, n_cols = columns
+            ind = col_of[ind].astype(ind.dtype, copy=False)
         up = up_all[_entry_positions(P, rows)] if rows.size else np.zeros(0)
         n_rows = rows.size
         self.n_rows = n_rows
@@ -295,7 +304,7 @@ class RobustBellman:
         wide = np.bincount(own, weights=(width > 0).astype(float), minlength=n_rows) > 0
         wide &= self.budget > 0
         self.L = sp.csr_matrix((lo, ind, np.concatenate([[0], np.cumsum(deg)])),
-                               shape=(n_rows, P.shape[1]))
+                               shape=(n_rows, n_cols))
         self._entry_row = own
         # interval rows grouped by degree: dense (d x k) blocks, with work buffers
         self.groups = []
@@ -313,6 +322,8 @@ class RobustBellman:
         self.n_interval_rows = int(wide_rows.size)
         # row -> state reduction (rows are sorted by state)
         rs = model.row_state[rows]
+        if columns is not None:
+            rs = columns[0][rs]
         first = np.concatenate([[True], rs[1:] != rs[:-1]]) if rs.size else np.zeros(0, bool)
         self.starts = np.flatnonzero(first)
         self.states = rs[self.starts]
@@ -432,39 +443,62 @@ class RobustBellman:
         With ``stale`` the resolution is checked (and repaired) only every few calls; the
         calls in between are one sparse product through the slot's resolution as it is,
         a distribution inside every row's intervals but not necessarily nature's best for
-        ``x``.  Such a step is a robust step for a *fixed* nature, so for a maximising
+        ``x`` (their result is a buffer of the slot, overwritten by its next such call).
+        Such a step is a robust step for a *fixed* nature, so for a maximising
         nature it is at most the robust one (at least, for a minimising nature): iterates
         bounding the value from below (from above) stay sound, as in modified policy
         iteration; the caller needs exact steps for the other side and the final
         certification.  The number of calls between checks adapts: it doubles (up to
         :data:`_STALE_MAX`) while the checks find that repairing the resolution changes
-        the row values by at most :data:`_STALE_LOSS` of the step's own change, and
-        halves when they change by more than half of it (see :meth:`stale_fresh`)."""
+        the row values by at most :data:`_STALE_LOSS` times the step's own change, and
+        halves when they change by more than :data:`_STALE_BAD` times; there are at least
+        :data:`_STALE_MIN` calls between checks (:data:`_STALE_MIN_LAZY` while the slot
+        is in its lazy phase, where a check is a fresh greedy step) (see
+        :meth:`stale_fresh`).  These checks are full checks (no margins: the iterate moves
+        by many steps between two of them), and a new slot starts in the lazy phase (its
+        checks are built when few rows change)."""
         slots = self.__dict__.setdefault("_slots", {})
         st = slots.get(slot)
         if st is None:
-            st = slots[slot] = self._new_slot(x)
+            st = slots[slot] = self._new_slot(x, lazy=stale)
             st["fresh"] = True
+            if stale and st["lazy"]:
+                # (the resolution is the greedy for x; its checks come when few rows change)
+                out = st["P"] @ x
+                if self._b_any:
+                    out += self.b
+                return out
             return self._values(st, x)
         if not stale or not st["n_checks"]:
             return self._values(st, x)
         if st["since"] < st["every"]:
             st["since"] += 1
             st["fresh"] = False
-            out = st["P"] @ x
+            P = st["P"]
+            out = st.get("out")
+            if out is None or _csr_matvec is None or np.may_share_memory(out, x):
+                out = st["out"] = np.empty(P.shape[0])
+            # (into the slot's buffer: the caller uses a stale step before the next one)
             if self._b_any:
-                out += self.b
+                np.copyto(out, self.b)
+            else:
+                out.fill(0.0)
+            if _csr_matvec is not None:
+                _csr_matvec(P.shape[0], P.shape[1], P.indptr, P.indices, P.data, x, out)
+            else:            # pragma: no cover - without scipy's private kernel
+                out += P @ x
             return out
         st["since"] = 0
         st["loss"] = 0.0
-        out = self._values(st, x, measure=True)
+        out = self._values(st, x, measure=True, epochs=False)
         loss = st["loss"]
         prog = float(np.abs(out - x[self._row_states]).max()) if out.size else 0.0
         st["fresh"] = loss <= _STALE_LOSS * prog
         if loss <= _STALE_LOSS * prog:
             st["every"] = min(2 * st["every"] + 1, _STALE_MAX)
-        elif loss > 0.5 * prog:
+        elif loss > _STALE_BAD * prog:
             st["every"] //= 2
+        st["every"] = max(st["every"], _STALE_MIN_LAZY if st["lazy"] else _STALE_MIN)
         return out
 
     def stale_fresh(self, slot: str) -> bool:
@@ -478,7 +512,29 @@ class RobustBellman:
             return False
         return True
 
-    def _new_slot(self, x):
+    def seed_slot(self, slot: str, src: str) -> None:
+        """Start ``slot`` from a copy of the resolution (and its checks) of ``src``, e.g.
+        the certification's exact steps from the resolution the lower iterate reached; the
+        copy's first call makes a full check.  Nothing happens if ``src`` has no checked
+        resolution (it is new, or in its lazy phase): ``slot`` then starts afresh."""
+        slots = self.__dict__.setdefault("_slots", {})
+        s0 = slots.get(src)
+        if s0 is None or s0["lazy"] or not s0["n_checks"]:
+            slots.pop(slot, None)
+            return
+        M = s0["M"].copy()
+        nnz = self.L.nnz
+        P = sp.csr_matrix((M.data[:nnz], M.indices[:nnz], s0["P"].indptr), shape=s0["P"].shape)
+        D = sp.csr_matrix((M.data[nnz:], M.indices[nnz:], s0["D"].indptr), shape=s0["D"].shape)
+        P.data, P.indices = M.data[:nnz], M.indices[:nnz]
+        D.data, D.indices = M.data[nnz:], M.indices[nnz:]
+        st = dict(s0)
+        st.update(P=P, D=D, M=M, prev=s0["prev"].copy(), tmp=np.empty_like(s0["tmp"]),
+                  track=False, moved=0.0, thresh=-1.0, epoch=0, backoff=0, wait=0,
+                  near=np.zeros(0, np.int64), every=0, since=0, loss=0.0, fresh=False)
+        slots[slot] = st
+
+    def _new_slot(self, x, lazy=False):
         L = self.L
         starts = L.indptr
         groups = []
@@ -513,8 +569,13 @@ class RobustBellman:
               "moved": 0.0, "thresh": -1.0, "epoch": 0, "backoff": 0, "wait": 0,
               "near": np.zeros(0, np.int64), "every": 0, "since": 0, "loss": 0.0,
               "fresh": False}
-        for g in groups:
-            self._resolve(st, g, x, None)
+        if lazy and groups:
+            for g in groups:
+                self._regreedy(st, g, x)
+            st["lazy"] = True
+        else:
+            for g in groups:
+                self._resolve(st, g, x, None)
         return st
 
     def _resolve(self, st, g, x, idx):
@@ -580,9 +641,11 @@ class RobustBellman:
             P.data[g["pos"]] = new
         return changed
 
-    def _values(self, st, x, measure=False):
+    def _values(self, st, x, measure=False, epochs=True):
         """Row values through the slot's resolution, after solving again the rows whose
-        resolution is no longer optimal for ``x`` (see :meth:`q_cached`)."""
+        resolution is no longer optimal for ``x`` (see :meth:`q_cached`); without
+        ``epochs`` every call makes the full check (the checks of stale steps, many steps
+        apart: the margins would not outlast them)."""
         P, D = st["P"], st["D"]
         nchk = st["n_checks"]
         if not nchk:
@@ -608,7 +671,7 @@ class RobustBellman:
             return out
         near = st["near"]
         step = -1.0
-        if st["track"]:
+        if st["track"] and epochs:
             tmp = st["tmp"]
             np.subtract(x, st["prev"], out=tmp)
             np.abs(tmp, out=tmp)
@@ -628,7 +691,8 @@ class RobustBellman:
             both = st["M"] @ x
             out, gap = both[:P.shape[0]], both[P.shape[0]:]
             bad = np.flatnonzero(gap < 0)
-            self._new_epoch(st, gap, step, x)
+            if epochs:
+                self._new_epoch(st, gap, step, x)
         if bad.size:
             added = []
             full = False
@@ -740,9 +804,15 @@ _LAZY_EXIT = 0.05
 
 #: ``stale`` cached steps (:meth:`RobustBellman.q_cached`): at most this many calls through
 #: an unchecked resolution between two checks; the gap grows while repairing the resolution
-#: changes row values by at most this fraction of the step's own change
-_STALE_MAX = 15
-_STALE_LOSS = 0.1
+#: changes row values by at most this multiple of the step's own change (a check costs a
+#: few steps: a smaller gain does not pay for checking more often), and halves when they
+#: change by more than ``_STALE_BAD`` times; at least ``_STALE_MIN`` calls between checks
+#: (``_STALE_MIN_LAZY`` in the lazy phase, where a check is a fresh greedy step)
+_STALE_MAX = 31
+_STALE_LOSS = 1.0
+_STALE_BAD = 4.0
+_STALE_MIN = 1
+_STALE_MIN_LAZY = 3
 
 #: whether :func:`_solve` iterates one side through stale resolutions (benchmarks compare)
 _AMORTISE = True
@@ -1018,17 +1088,40 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
     if env.method == "acyclic":
         raise UnsupportedError("the acyclic method needs a model whose only cycles are "
                                "self-loops (with point probabilities)")
-    op = RobustBellman(model, rows, nature, ctrl, b, entry_mask)
-    states = op.states
+    # the iteration runs on the columns of the states with rows (0..m-1, in state order)
+    # and one column per distinct value of the other states (known, or without rows): the
+    # iterates are contiguous vectors, updated in place, with no gather or scatter per step
+    act = np.unique(rs[rows])
+    m = act.size
+    rest = np.ones(n, bool)
+    rest[act] = False
+    consts, which = np.unique(base[rest], return_inverse=True)
+    col_of = np.empty(n, np.int64)
+    col_of[act] = np.arange(m)
+    col_of[rest] = m + which
+    op = RobustBellman(model, rows, nature, ctrl, b, entry_mask,
+                       columns=(col_of, m + consts.size))
     eps, rel = env.precision, env.relative
-    lo = base.copy()
+    z_lo = np.concatenate([base[act], consts])
+    lo_v = z_lo[:m]
     if kind == "prob":
-        up = base.copy()
-        up[states] = 1.0
+        z_up = np.concatenate([np.ones(m), consts])
+        up_v = z_up[:m]
         upper_known = True
     else:
-        up = None
         upper_known = False
+
+    def full(z):
+        out = base.copy()
+        out[act] = z[:m]
+        return out
+
+    def done(z_l, z_u, method):
+        lo, up = full(z_l), full(z_u)
+        up = np.maximum(up, lo)
+        ch = _ctrl_rows(op, z_l, ctrl, n, act)
+        return (lo + up) / 2, lo, up, "bounded", method, it, ch
+
     it = 0
     inner = 0.1 * eps          # optimistic phase: iterate until steps are this small ...
     # the side a fixed resolution bounds soundly iterates through nature's cached
@@ -1042,72 +1135,111 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
     # certifications the upper iterate joins
     iterate_up = upper_known and not stale_lo
     failed = 0
+    d = np.empty(m)
+    # the changes are tested every few iterations (their cost is that of a fraction of a
+    # step), and when a test finds small steps from a stale resolution, at the next one
+    next_test, last = 2, None
     while it < env.max_iterations:
         it += 1
-        nl = op(lo, "lo", stale_lo)
-        ls = lo[states]                 # (one gather and one scatter per iteration)
-        diff = np.subtract(nl, ls)
-        np.abs(diff, out=diff)
-        lo[states] = np.maximum(ls, nl, out=ls)
+        nl = op(z_lo, "lo", stale_lo)
+        testing = it >= next_test
+        if testing:
+            np.subtract(nl, lo_v, out=d)
+        np.maximum(lo_v, nl, out=lo_v)
         if iterate_up:
-            up[states] = np.minimum(up[states], op(up, "up", stale_up))
-            if (lo[states] > up[states] + 1e-9).any():
-                s = int(states[np.flatnonzero(lo[states] > up[states] + 1e-9)[0]])
-                from ..errors import NumericalError
-                raise NumericalError(f"robust interval iteration: bounds crossed at state {s}")
-            if _converged(lo[states], up[states], eps, rel):
-                return ((lo + up) / 2, lo, np.maximum(up, lo), "bounded", "interval (robust)",
-                        it, _ctrl_rows(op, lo, ctrl, n))
-        small = bool(((diff <= inner * np.abs(nl)) | (diff == 0)).all()) if rel else \
-            bool(diff.max(initial=0.0) <= inner)
-        if small and it >= 2 and (not stale_lo or op.stale_fresh("lo")):
+            np.minimum(up_v, op(z_up, "up", stale_up), out=up_v)
+            if testing:
+                if (lo_v > up_v + 1e-9).any():
+                    s = int(act[np.flatnonzero(lo_v > up_v + 1e-9)[0]])
+                    raise NumericalError("robust interval iteration: bounds crossed at "
+                                         f"state {s}")
+                if _converged(lo_v, up_v, eps, rel):
+                    return done(z_lo, z_up, "interval (robust)")
+        if not testing:
+            continue
+        next_test = it + _TEST_EVERY
+        dmax = max(float(d.max()), -float(d.min())) if m else 0.0
+        # how far the iterate still is from its limit: about dmax * r / (1 - r) at a
+        # contraction r per step (estimated from the last test); the certification's guess
+        # is lo + eps / 4, so the steps must be well below eps (1 - r) / r first
+        goal = inner
+        if last is not None and 0 < dmax < last[1]:
+            r = (dmax / last[1]) ** (1.0 / (it - last[0]))
+            goal = min(inner, max(0.2 * eps * (1 - r) / r, inner / 100))
+        last = (it, dmax)
+        if _small(d, nl, goal, rel, dmax):
+            if stale_lo and not op.stale_fresh("lo"):
+                next_test = it + 1            # (the next call checks the resolution)
+                continue
             # ... then verify a guess above (Hartmanns & Kaminski); on failure iterate on
             # with a smaller step threshold
-            u = _certify(op, lo, states, eps, rel)
-            if u is not None:
+            z_u = _certify(op, z_lo, m, eps, rel)
+            if z_u is not None:
                 if upper_known:
-                    u = np.minimum(u, up)
-                return ((lo + u) / 2, lo, u, "bounded",
-                        "interval (robust, verified upper bound)", it,
-                        _ctrl_rows(op, lo, ctrl, n))
-            inner = max(inner / 10, 1e-16)
+                    np.minimum(z_u, z_up, out=z_u)
+                return done(z_lo, z_u, "interval (robust, verified upper bound)")
+            inner = max(goal / 3, 1e-16)
             failed += 1
             iterate_up = upper_known and (not stale_lo or failed >= 2)
-        if kind != "prob" and not float(np.max(ls, initial=0.0)) <= 1e300:
+        if kind != "prob" and not float(lo_v.max(initial=0.0)) <= 1e300:
             # (probabilities stay in [0, 1]; expected rewards may grow without bound)
-            from ..errors import NumericalError
             raise NumericalError("values overflow: expected rewards are not finite")
-    gap = float(np.max(up[states] - lo[states])) if upper_known else float("nan")
+    gap = float(np.max(up_v - lo_v)) if upper_known else float("nan")
     raise NotConvergedError(f"robust interval iteration did not reach precision {eps:g} in "
                             f"{env.max_iterations} iterations (largest gap {gap:.3g})",
                             iterations=env.max_iterations, residual=gap)
 
 
-def _certify(op, lo, states, eps, rel, rounds=200):
+#: :func:`_solve` tests the iterates' changes every this many iterations
+_TEST_EVERY = 4
+
+
+def _small(d, nl, inner, rel, dmax):
+    """Whether every change ``d`` of the last step is within ``inner`` (relative to the new
+    values ``nl`` with ``rel``), or zero (``dmax``: the largest ``|d|``); a few reductions
+    decide most calls."""
+    if not rel or dmax == 0:
+        return dmax <= inner
+    if dmax > inner * max(float(nl.max()), -float(nl.min())):
+        return False                  # (the largest change exceeds it at its own state)
+    ad = np.abs(d)
+    return bool(((ad <= inner * np.abs(nl)) | (ad == 0)).all())
+
+
+def _certify(op, z, m, eps, rel, rounds=200):
     """Find u >= lo with Phi(u) <= u (then u bounds the least fixpoint from above) from
-    guesses lo + delta, iterating u <- Phi(u) while the check fails."""
-    xs = lo[states]
+    guesses lo + delta, iterating u <- Phi(u) while the check fails (``z``: the lower
+    iterate on the operator's columns, its first ``m`` the states with rows).  The exact
+    steps start from the resolution of the lower iterate's slot."""
+    xs = z[:m]
     kmax = max((g[1].shape[0] for g in op.groups), default=1)
     kmax = max(kmax, int(np.diff(op.L.indptr).max(initial=1)))
+    c_slack = 4 * (kmax + 2) * UNIT_ROUNDOFF
+    thr = np.empty(m)
     for frac in (0.25, 0.05, 0.01):
         delta = (eps * np.abs(xs) if rel else np.full_like(xs, eps)) * frac
         delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(xs), 1e-300)))
         if rel:
             delta = np.where(xs == 0, eps * frac, delta)
-        u = lo.copy()
-        u[states] = xs + delta
-        fewest, stuck = xs.size + 1, 0
+        u = z.copy()
+        uv = u[:m]
+        np.add(xs, delta, out=uv)
+        op.seed_slot("certify", "lo")
+        fewest, stuck = m + 1, 0
         for _ in range(rounds):
             fu = op(u, "certify")
-            slack = 4 * (kmax + 2) * UNIT_ROUNDOFF * np.maximum(np.abs(u[states]), 1e-300)
-            viol = int(np.count_nonzero(fu > u[states] + slack))
+            np.abs(uv, out=thr)
+            np.maximum(thr, 1e-300, out=thr)
+            thr *= c_slack
+            thr += uv
+            viol = int(np.count_nonzero(fu > thr))
             if not viol:
                 # bounds must still be within the precision
-                if _converged(xs, u[states], eps, rel):
+                if _converged(xs, uv, eps, rel):
                     return u
                 break
-            u[states] = fu
-            if (u[states] < xs).any():
+            np.copyto(uv, fu)
+            if (uv < xs).any():
                 break
             # the guess is below the value where it fails, and then u <- Phi(u) only climbs
             # towards it: when the number of failing states has not gone down for 10
@@ -1126,13 +1258,16 @@ def _certify(op, lo, states, eps, rel, rounds=200):
 _CERTIFY_STUCK = 10
 
 
-def _ctrl_rows(op, x, ctrl, n):
+def _ctrl_rows(op, x, ctrl, n, states=None):
+    """Per state the controller's optimal row against ``x`` (-1 without rows); ``states``:
+    the state of each of the operator's states when those are columns."""
     ch = np.full(n, -1, np.int64)
     if op.n_rows == 0:
         return ch
     q = op.q(x)
     v = op.reduce(q)
-    ch[op.states] = op.argopt(q, v, tol=1e-12 * max(1.0, float(np.abs(v).max(initial=0))))
+    at = op.states if states is None else states[op.states]
+    ch[at] = op.argopt(q, v, tol=1e-12 * max(1.0, float(np.abs(v).max(initial=0))))
     return ch
 
 
