@@ -681,3 +681,35 @@ def test_batched_human_chains_on_the_published_tables(human_tables):
         assert _same_model(m, build_human_dtmc(s, human_tables)), s
     # the published size of the headline chain
     assert build_human_dtmcs(scen[4:5], human_tables)[0].n_states == 153
+
+
+def _hint_holds(model) -> bool:
+    """The builder's layering hint strictly decreases along every transition but a
+    self-loop (checked here entry by entry on the model's own matrix)."""
+    from mcadas.models.model import LAYER_HINT
+
+    h = model.__dict__[LAYER_HINT]
+    P = model.transitions.tocoo()
+    src = model.row_state[P.row]
+    off = src != P.col
+    return h.shape == (model.n_states,) and bool((h[src[off]] > h[P.col[off]]).all())
+
+
+@needs_ref
+@pytest.mark.parametrize("driver", [1, 2, 3])
+def test_builders_leave_a_valid_layer_hint(human_tables, adas_tables, driver):
+    """The time-based layering the builders hand to the acyclic pass holds on the human
+    chain and the ADAS MDP, and checking with it gives the same bits as without it."""
+    from mcadas import api
+    from mcadas.models.model import LAYER_HINT
+
+    s = Scenario(driver, 25, 15, 50)
+    h = build_human_dtmc(s, human_tables)
+    a = build_adas_mdp(s, adas_tables)
+    assert _hint_holds(h) and _hint_holds(a)
+    props = ["Pmin=? [F crash]", "Pmax=? [F x=500 & t<20]", "Pmax=? [F x=500 & t<25]"]
+    with_hint = api.check_many(a, props)
+    bare = build_adas_mdp(s, adas_tables)
+    del bare.__dict__[LAYER_HINT]
+    for r, q in zip(with_hint, api.check_many(bare, props)):
+        assert np.array_equal(r.values, q.values) and r.accuracy == q.accuracy

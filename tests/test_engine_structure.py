@@ -157,6 +157,52 @@ def test_acyclic_layers_refuse_a_longer_cycle():
     assert acyclic_layers(make_system(m, maybe, np.zeros(m.n_states))) is None
 
 
+def test_a_layer_hint_is_used_when_it_holds_and_ignored_when_it_does_not():
+    from mcadas.models.model import LAYER_HINT
+
+    b, m = _chain()
+    n = m.n_states
+    goal = np.zeros(n, bool)
+    goal[b.state("goal")] = True
+    s0, s1, s2, g, f = (b.state(x) for x in ("s0", "s1", "s2", "goal", "fail"))
+    # a valid hint with gaps: s0 (7) above s1 (4) and s2 (3), which lie above goal/fail (0)
+    hint = np.zeros(n, np.int64)
+    hint[[s0, s1, s2, g, f]] = [7, 4, 3, 0, 0]
+    object.__setattr__(m, LAYER_HINT, hint)
+    system = make_system(m, np.ones(n, bool), np.zeros(n))
+    layers = acyclic_layers(system)
+    # its values renumbered 0, 1, 2, 3 (the self-loop of s0 does not count)
+    assert layers[[s0, s1, s2, g, f]].tolist() == [3, 2, 1, 0, 0]
+    # a hint that a transition climbs (s1 below goal) is not taken: Kahn's layers instead
+    bad = hint.copy()
+    bad[s1] = -1
+    object.__setattr__(m, LAYER_HINT, bad)
+    got = acyclic_layers(make_system(m, np.ones(n, bool), np.zeros(n)))
+    assert got[s1] > got[g] and got[s0] > got[s1]
+    # whichever layers the pass takes: P(F goal | s0) = 5/9 by hand, and the same bits
+    vals = []
+    for h in (hint, bad, None):
+        _, mm = _chain()
+        if h is not None:
+            object.__setattr__(mm, LAYER_HINT, h)
+        vals.append(reachability_probabilities(mm, goal).values)
+    assert vals[0][s0] == pytest.approx(5 / 9, abs=1e-15)
+    assert np.array_equal(vals[0], vals[2]) and np.array_equal(vals[1], vals[2])
+
+
+def test_induced_chains_keep_the_layer_hint():
+    from mcadas.models.model import LAYER_HINT
+
+    b, m = _mdp({"s0": [("a", {"s1": 1.0}), ("b", {"s2": 1.0})], "s1": [("c", {"s1": 1.0})],
+                 "s2": [("d", {"s2": 1.0})]})
+    hint = np.zeros(m.n_states, np.int64)
+    hint[b.state("s0")] = 2
+    hint[[b.state("s1"), b.state("s2")]] = 1
+    object.__setattr__(m, LAYER_HINT, hint)
+    d = m.induced_dtmc(np.zeros(m.n_states, np.int64))
+    assert d.__dict__[LAYER_HINT] is hint
+
+
 def test_distinct_keeps_each_value_once():
     slot = np.full(10, 7, np.int64)          # stale scratch content must not matter
     got = graph.distinct(np.array([3, 1, 3, 0, 1, 9, 9]), slot)

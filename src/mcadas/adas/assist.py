@@ -51,6 +51,7 @@ from .driver import (
     _Rules,
     _transition_matrix,
     _valuations,
+    _with_layer_hint,
 )
 from .scenario import Scenario
 from .tables import Tables
@@ -186,11 +187,12 @@ def _mdp(E, R, iv, n_init: int = 1) -> Mdp:
     """The MDP of an exploration (states ``0 .. n_init-1`` initial)."""
     names = np.array(iv.action_names, dtype=object)
     counts = np.bincount(E.row_state, minlength=len(E.states))
-    return Mdp(_transition_matrix(E, chain=False), group_starts=np.concatenate([[0],
-               np.cumsum(counts)]), initial_states=np.arange(n_init),
-               labels=_labels(E, R.length, n_init),
-               valuations=_valuations(E.states, ADAS_VARIABLES),
-               action_labels=names[E.row_action])
+    return _with_layer_hint(
+        Mdp(_transition_matrix(E, chain=False), group_starts=np.concatenate([[0],
+            np.cumsum(counts)]), initial_states=np.arange(n_init),
+            labels=_labels(E, R.length, n_init),
+            valuations=_valuations(E.states, ADAS_VARIABLES),
+            action_labels=names[E.row_action]), E.states, R.horizon)
 
 
 def _adas_rules(scenario, tables, interventions, *, lc_decimals=2, keep_lc_branches=False):

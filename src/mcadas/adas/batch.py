@@ -64,6 +64,7 @@ def build_union(system: str, scenarios: Sequence[Scenario], tables, intervention
         _labels,
         _transition_matrix,
         _valuations,
+        _with_layer_hint,
     )
 
     scenarios = list(scenarios)
@@ -82,9 +83,10 @@ def build_union(system: str, scenarios: Sequence[Scenario], tables, intervention
     if system == "human":
         R = _human_rules(scenarios[0], tables, lc_decimals=lc_decimals)
         E = _explore(R, v0s)
-        return Dtmc(_transition_matrix(E, chain=True), initial_states=np.arange(k),
-                    labels=_labels(E, R.length, k),
-                    valuations=_valuations(E.states, HUMAN_VARIABLES))
+        return _with_layer_hint(
+            Dtmc(_transition_matrix(E, chain=True), initial_states=np.arange(k),
+                 labels=_labels(E, R.length, k),
+                 valuations=_valuations(E.states, HUMAN_VARIABLES)), E.states, R.horizon)
     if system != "adas":
         raise InvalidArgumentError(f"system must be 'human' or 'adas', got {system!r}",
                                    parameter="system")
@@ -95,13 +97,18 @@ def build_union(system: str, scenarios: Sequence[Scenario], tables, intervention
 def reachable_sizes(model: Model, k: int) -> list[tuple[int, int, int]]:
     """``(states, choices, transitions)`` of the part of ``model`` reachable from each of the
     states ``0 .. k-1`` (compiled breadth-first searches on the state graph)."""
+    import scipy.sparse as sp
     from scipy.sparse.csgraph import breadth_first_order
 
-    G = model.state_graph()
     P = model.transitions
-    choices = np.diff(model.group_starts)
-    entries = np.bincount(model.row_state, weights=np.diff(P.indptr),
-                          minlength=model.n_states).astype(np.int64)
+    gs = model.group_starts
+    # the state graph on the matrix's own arrays (the rows of a state are contiguous;
+    # repeated successors do not matter to a search), float64 so that the searches
+    # below take it without a conversion each
+    ptr = P.indptr[gs]
+    G = sp.csr_matrix((np.ones(P.nnz), P.indices, ptr), shape=(model.n_states,) * 2)
+    choices = np.diff(gs)
+    entries = np.diff(ptr).astype(np.int64)
     out = []
     for i in range(k):
         reach = breadth_first_order(G, i, directed=True, return_predecessors=False)

@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InvalidArgumentError, InvalidTypeError, ModelError
-from ..models.model import Dtmc, Valuations
+from ..models.model import LAYER_HINT, Dtmc, Valuations
 from .scenario import Scenario
 from .tables import D_LC_MAX, V_MAX, V_MIN, AccTable, ControlTable, DmTable, Tables
 
@@ -597,6 +597,21 @@ def _labels(E: _Explored, length: int, n_init: int = 1) -> dict:
             "end": E.states[:, X] == length, "deadlock": dead}
 
 
+def _with_layer_hint(model, states: np.ndarray, horizon: int):
+    """Leave the builder's layering on ``model`` (:data:`mcadas.models.model.LAYER_HINT`):
+    ``2 (horizon - t) + 1``, one more at decision-making states (mu = 2), and 0 for crashed
+    states.  Every step either decides (mu 2 -> 1 at the same t) or moves on (mu 1 -> 2,
+    t grows, or a crash branch, absorbing), so the number strictly decreases along every
+    transition but a self-loop, except for a lane change that starts at the horizon
+    itself (t stays at the cap); the engine checks it and searches the graph only
+    then."""
+    h = 2 * (horizon - states[:, T]) + 1
+    h += states[:, MU] == 2
+    h[states[:, CR] == 1] = 0
+    object.__setattr__(model, LAYER_HINT, h.astype(np.int32))
+    return model
+
+
 def _human_control(tables: Tables) -> ControlTable:
     return tables.control.human()
 
@@ -652,8 +667,10 @@ def build_human_dtmc(scenario: Scenario, tables: Tables, *, end_absorbing: bool 
     """
     R = _human_rules(scenario, tables, end_absorbing=end_absorbing, lc_decimals=lc_decimals)
     E = _explore(R)
-    return Dtmc(_transition_matrix(E, chain=True), initial_states=[0],
-                labels=_labels(E, R.length), valuations=_valuations(E.states, HUMAN_VARIABLES))
+    return _with_layer_hint(
+        Dtmc(_transition_matrix(E, chain=True), initial_states=[0],
+             labels=_labels(E, R.length), valuations=_valuations(E.states, HUMAN_VARIABLES)),
+        E.states, R.horizon)
 
 
 def build_human_dtmcs(scenarios: Sequence[Scenario], tables: Tables, *,
@@ -713,9 +730,10 @@ def _split_chains(E: _Explored, R: _Rules) -> list[Dtmc]:
         states = E.states[order[bounds[j]:bounds[j + 1]], :_NCOL]
         Ej = _Explored(states, src[a:b], dst[a:b], prob[a:b], src[a:b], src[:0], src[:0],
                        local[E.dead[dead_sc == j]], E.layers, src[:0], src[:0])
-        out.append(Dtmc(_transition_matrix(Ej, chain=True), initial_states=[0],
-                        labels=_labels(Ej, R.length),
-                        valuations=_valuations(states, HUMAN_VARIABLES)))
+        out.append(_with_layer_hint(
+            Dtmc(_transition_matrix(Ej, chain=True), initial_states=[0],
+                 labels=_labels(Ej, R.length), valuations=_valuations(states, HUMAN_VARIABLES)),
+            states, R.horizon))
     return out
 
 

@@ -50,9 +50,33 @@ def _die_with_parent() -> None:
         pass
 
 
+#: glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def _tune_allocator() -> None:
+    """Linux/glibc, in a worker process of our own: serve the scratch arrays of the
+    builders and checkers (up to tens of MB, allocated and freed many times per scenario)
+    from the heap and keep up to 256 MB of freed heap instead of mapping and unmapping each
+    one (by default glibc maps blocks above its dynamic threshold afresh, and every first
+    touch of a fresh page is a page fault: 15-20 % of a sweep's CPU time was spent in the
+    kernel).  The worker's memory goes back to the system when the sweep ends."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+        mallopt(_M_MMAP_THRESHOLD, 32 << 20)      # glibc's largest allowed value
+        mallopt(_M_TRIM_THRESHOLD, 256 << 20)
+    except (OSError, AttributeError):
+        pass
+
+
 def _init_worker(tables_spec, human_spec) -> None:
     """ProcessPoolExecutor initializer: load the tables once per worker process."""
     _die_with_parent()
+    _tune_allocator()
     _WORKER["tables"] = _load_tables(tables_spec)
     _WORKER["human"] = (_WORKER["tables"] if human_spec is _SAME
                         else _load_tables(human_spec))

@@ -177,9 +177,10 @@ _WORKER: dict = {}
 
 def _init_worker(tables, human_tables) -> None:
     """Worker initializer: the tables arrive once per worker process."""
-    from .executors import _die_with_parent
+    from .executors import _die_with_parent, _tune_allocator
 
     _die_with_parent()
+    _tune_allocator()
     _WORKER["tables"], _WORKER["human"] = tables, human_tables
 
 

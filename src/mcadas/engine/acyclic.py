@@ -17,6 +17,7 @@ import scipy.sparse as sp
 
 from .graph import (_SMALL, index_dtype, longest_path_layers, nnz_rows, peel_layers,
                     structure_rank)
+from ..models.model import LAYER_HINT
 from .system import System, _csr_matvec
 
 __all__ = [
@@ -43,6 +44,11 @@ def acyclic_layers(system: System) -> np.ndarray | None:
     (one state per layer); otherwise Kahn's peeling groups the states into the fewest
     layers, since the layered pass takes a Python step per layer."""
     A = system.A
+    hint = system.__dict__.get("_layer_hint")
+    if hint is not None and not one_solve(system):
+        layers = hinted_layers(system, hint)
+        if layers is not None:
+            return layers
     # the state graph on the system's own arrays: the rows of a state are contiguous
     indptr = A.indptr if system.deterministic else A.indptr[system.gs]
     rank = structure_rank(system.m, indptr, A.indices, A.data)
@@ -59,6 +65,30 @@ def acyclic_layers(system: System) -> np.ndarray | None:
         return longest_path_layers(system.m, src, dst, rank)
     del rank
     return peel_layers(system.m, src, dst)
+
+
+def hinted_layers(system: System, hint: np.ndarray) -> np.ndarray | None:
+    """Layers from a builder's hint (:data:`mcadas.models.model.LAYER_HINT`, one integer
+    per state of the system): if it strictly decreases along every entry of ``A`` other
+    than a self-loop (checked here, one comparison per entry), its distinct values
+    renumbered 0, 1, ...; else ``None``.  Any such layering gives the backward pass the
+    same values as Kahn's (each row's arithmetic does not depend on the layers), and it
+    costs no graph search."""
+    A = system.A
+    if A.nnz:
+        own = system.row_state[nnz_rows(A)]
+        hi, hj = hint[own], hint[A.indices]
+        if not ((hi > hj) | (own == A.indices)).all():
+            return None
+        del own, hi, hj
+    h = np.asarray(hint, np.int64)
+    if not h.size:
+        return h
+    lo = int(h.min())
+    present = np.zeros(int(h.max()) - lo + 1, bool)
+    present[h - lo] = True
+    dense = np.cumsum(present) - 1
+    return dense[h - lo]
 
 
 #: systems up to this many states get their layers from one compiled Dijkstra
@@ -97,6 +127,10 @@ def layer_plan(system: System, layers: np.ndarray) -> LayerPlan:
     A = system.A
     rs = system.row_state
     row_layer = layers[rs]
+    if row_layer.size and 0 <= int(row_layer.min()) and int(row_layer.max()) < 2**15:
+        # the same stable order; numpy sorts 16-bit keys by radix sort, several times
+        # faster than the merge sort of 64-bit ones
+        row_layer = row_layer.astype(np.int16)
     order = np.argsort(row_layer, kind="stable").astype(index_dtype(A.shape[0] + 1))
     edges = np.searchsorted(row_layer[order], np.arange(int(layers.max(initial=-1)) + 2))
     del row_layer
@@ -150,16 +184,38 @@ def model_layer_plan(model) -> LayerPlan | None:
     model, or ``None`` when the model has a cycle other than a self-loop.  Shared by every
     query on the same model (batched reachability, conditional, lexicographic and
     multi-objective queries): each brings its own right-hand sides."""
-    from .system import make_system
 
     plan = model.__dict__.get("_acyclic_plan")
     if plan is None:
-        n = model.n_states
-        system = make_system(model, np.ones(n, bool), np.zeros(n))
+        system = whole_system(model)
         layers = acyclic_layers(system)
         plan = False if layers is None else layer_plan(system, layers)
         object.__setattr__(model, "_acyclic_plan", plan)
     return plan if isinstance(plan, LayerPlan) else None
+
+
+def whole_system(model) -> System:
+    """``make_system(model, every state, zeros)`` without its work: the rows of a model on
+    all its states are the model's own (the matrix is shared, not copied; a layer plan
+    copies what it keeps), ``b`` and ``leave`` are 0, every row is closed; only the
+    probability of leaving each row's state is computed, the same way."""
+    from .system import System
+
+    P = model.transitions
+    n, R = model.n_states, P.shape[0]
+    idt = index_dtype(max(R, n) + 1)
+    nr = nnz_rows(P)
+    off = P.indices != model.row_state[nr]
+    offdiag = np.bincount(nr[off], weights=P.data[off], minlength=R)
+    del nr, off
+    A = sp.csr_matrix((P.data, P.indices, P.indptr), shape=(R, n), copy=False)
+    out = System(A, np.zeros(R), np.asarray(model.group_starts).astype(idt),
+                 np.arange(n, dtype=idt), np.arange(R, dtype=idt), np.ones(R, bool), offdiag,
+                 np.zeros(R))
+    hint = model.__dict__.get(LAYER_HINT)
+    if hint is not None:
+        object.__setattr__(out, "_layer_hint", hint)
+    return out
 
 
 def has_layer_plan(model: Any) -> bool:

@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InvalidArgumentError
+from ..models.model import LAYER_HINT
 from .graph import index_dtype, nnz_rows
 
 
@@ -111,7 +112,11 @@ def make_system(model, maybe: np.ndarray, known: np.ndarray,
     counts = np.bincount(new_id[rs[rows]], minlength=states.size)
     gs = np.zeros(states.size + 1, idt)
     np.cumsum(counts, out=gs[1:])
-    return System(A, b, gs, states, rows, closed, offdiag, leave)
+    out = System(A, b, gs, states, rows, closed, offdiag, leave)
+    hint = getattr(model, "__dict__", {}).get(LAYER_HINT)
+    if hint is not None:        # read by acyclic.acyclic_layers (checked there)
+        object.__setattr__(out, "_layer_hint", hint[states])
+    return out
 
 
 class Bellman:

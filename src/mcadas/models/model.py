@@ -23,6 +23,13 @@ if TYPE_CHECKING:
     from .scheduler import MemoryScheduler, Scheduler
 
 DEFAULT_ROW_TOLERANCE = 1e-6
+#: where a builder may leave a layering hint on a model it makes (``object.__setattr__``):
+#: an integer array, one entry per state, that strictly decreases along every transition
+#: other than a self-loop (e.g. from a time variable).  The engine's acyclic backward
+#: pass checks it (one comparison per entry) and takes it as its layers instead of
+#: searching the graph for them; a hint that does not hold is ignored.  Induced chains
+#: keep it.
+LAYER_HINT = "_layer_hint"
 
 
 class ModelArgs(TypedDict, total=False):
@@ -698,9 +705,13 @@ class Mdp(Model):
         P = self.transitions[rows]
         rewards = {k: RewardModel(r.state, None if r.action is None else r.action[rows])
                    for k, r in self.rewards.items()}
-        return Dtmc(P, initial_states=self.initial_states,
-                    labels={k: v for k, v in self.labels.items()}, rewards=rewards,
-                    valuations=self.valuations, row_tolerance=self.row_tolerance)
+        out = Dtmc(P, initial_states=self.initial_states,
+                   labels={k: v for k, v in self.labels.items()}, rewards=rewards,
+                   valuations=self.valuations, row_tolerance=self.row_tolerance)
+        hint = self.__dict__.get(LAYER_HINT)
+        if hint is not None:        # the chain's transitions are some of this model's
+            object.__setattr__(out, LAYER_HINT, hint)
+        return out
 
 
 def _check_index_range(idx: np.ndarray, n: int, what: str):
