@@ -542,11 +542,13 @@ def test_doctests_of_the_engine_modules():
         assert result.failed == 0, name
 
 
-@pytest.mark.parametrize("n, cyclic", [(300, False), (300, True), (20_050, True)])
+@pytest.mark.parametrize("n, cyclic", [(300, False), (240, True), (300, True),
+                                      (20_050, True)])
 def test_sparse_linear_solve_in_each_ordering_keeps_its_certificate(n, cyclic):
     """The certified sparse solve: an acyclic chain (one back substitution in topological
-    order), a chain with one strongly connected component below and above the size up to
-    which the topological order is kept (SuperLU without / with COLAMD reordering).
+    order), a chain with one strongly connected component below and above the size from
+    which the component is ordered by reverse Cuthill-McKee (``RCM_SCC_MIN``: SuperLU in
+    the state order / in RCM order), and a large one.
     Closed forms: the acyclic chain (i -> i+1 or goal, 1/2 each; the last state -> goal or
     fail) reaches the goal with 1 - 2^-(n-i); gambler's ruin with p = 0.6 up, 0.4 down
     reaches n from i with (1 - (2/3)^i) / (1 - (2/3)^n)."""

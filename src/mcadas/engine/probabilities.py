@@ -82,8 +82,12 @@ def until_probabilities(model: Model, phi: np.ndarray, psi: np.ndarray, *, opt: 
             yes[np.flatnonzero(maybe)[avoid[new_id]]] = True
             if not scheduler and env.method != "acyclic":
                 # solve on the quotient the Prob1E pass has built (no end component left:
-                # no second collapse), with its Pmax = 1 states fixed
-                out = _solve_quotient(work, new_id, avoid, env)
+                # no second collapse), with its Pmax = 1 states fixed; the system before
+                # the collapse and the whole quotient are dropped first (on zeroconf-1000-8
+                # each is ~100 MB beside the one solved)
+                sub = _quotient_rest(work, avoid)
+                del work, system
+                out = _solve_quotient(sub, new_id, avoid, env)
     assert yes is not None
     if out is None:
         maybe = ~(yes | no)
@@ -152,16 +156,20 @@ def _pmax_quotient(model: Model, system, no: np.ndarray):
     return work, new_id, avoid
 
 
-def _solve_quotient(work, new_id: np.ndarray, avoid: np.ndarray, env) -> NumericResult:
-    """Pmax on the end-component quotient ``work`` with its Pmax = 1 states ``avoid``
-    fixed: the rest is a system without end components (removing states creates none),
-    solved by the dispatcher without a second collapse; values per original undecided
-    state (through ``new_id``)."""
+def _quotient_rest(work, avoid: np.ndarray):
+    """The end-component quotient ``work`` without its Pmax = 1 states ``avoid`` (their
+    value 1 folded into ``b``): a system without end components (removing states creates
+    none)."""
     from .system import sub_system
 
+    return sub_system(work, np.flatnonzero(~avoid), avoid.astype(float))
+
+
+def _solve_quotient(sub, new_id: np.ndarray, avoid: np.ndarray, env) -> NumericResult:
+    """Pmax on :func:`_quotient_rest` ``sub``, solved by the dispatcher without a second
+    collapse; values per original undecided state (through ``new_id``)."""
     idx = np.flatnonzero(~avoid)
     one = avoid.astype(float)
-    sub = sub_system(work, idx, one)
     out = solve_system(sub, "max", env, kind="prob")
     parts = []
     for v in (out.values, out.lower, out.upper):

@@ -10,6 +10,7 @@ Prob0E for Pmin, Prob0 for DTMCs and the infinity sets for rewards).
 from __future__ import annotations
 
 import warnings
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
@@ -314,9 +315,9 @@ def _residual_bound(M: sp.csr_matrix, x: np.ndarray, b: np.ndarray) -> float:
     return float(r.max(initial=0.0))
 
 
-#: largest strongly connected component for which :func:`_sparse_lu_solve` keeps its
-#: topological order (no fill-reducing reordering inside a component)
-NATURAL_ORDER_SCC_MAX = 20_000
+#: strongly connected components of at least this many states are ordered inside by
+#: reverse Cuthill-McKee in :func:`_sparse_lu_solve` (smaller ones keep the state order)
+RCM_SCC_MIN = 256
 
 #: SuperLU's panel size and supernode relaxation.  Its defaults (10 and 5 here) size dense
 #: work arrays of ``m`` x panel for the supernodes of dense problems; on the chains of
@@ -324,6 +325,40 @@ NATURAL_ORDER_SCC_MAX = 20_000
 #: csma-3-4's 1.46M-state policy chain factorises in 0.3 s and +110 MiB with 1 and 1,
 #: 0.7 s and +560 MiB with the defaults (the same factors)
 _SUPERLU_OPTIONS = {"panel_size": 1, "relax": 1}
+
+
+def _scc_order(C: sp.csr_matrix, ncomp: int, lab: np.ndarray) -> np.ndarray:
+    """The states of the chain ``C`` with its strongly connected components ``lab``
+    (scipy's numbering: successors first) in a topological order of the components,
+    sources first, and inside each component of ``RCM_SCC_MIN`` states or more in reverse
+    Cuthill-McKee order (one pass over all of them: the union of their symmetrised
+    intra-component graphs)."""
+    m = C.shape[0]
+    size = np.bincount(lab, minlength=ncomp)
+    inner = np.arange(m, dtype=np.int64)       # the order inside a component
+    big = size[lab] >= RCM_SCC_MIN
+    if big.any():
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
+        nodes = np.flatnonzero(big)
+        loc = np.full(m, -1, np.int64)
+        loc[nodes] = np.arange(nodes.size)
+        src = nnz_rows(C)
+        keep = big[src]
+        keep &= lab[src] == lab[C.indices]
+        u, v = loc[src[keep]], loc[C.indices[keep]]
+        del src, keep
+        G = sp.csr_matrix((np.ones(u.size, np.int8), (u, v)), shape=(nodes.size,) * 2)
+        del u, v
+        G = (G + G.T).tocsr()
+        order = reverse_cuthill_mckee(G, symmetric_mode=True)
+        del G
+        inner[nodes[order]] = np.arange(nodes.size)
+    # scipy numbers the components in reverse topological order (successors first); were
+    # it otherwise, only the fill would suffer, not the solution
+    key = (ncomp - 1 - lab).astype(np.int64)
+    key *= m
+    key += inner
+    return np.argsort(key)
 
 
 def _sparse_lu_solve(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray | None = None,
@@ -338,13 +373,16 @@ def _sparse_lu_solve(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray | None = 
     (wlan-2 under a policy: every state its own component; zeroconf: 59,604 components of
     60,463 states).  In that order (sources first) an LU without reordering fills only the
     diagonal blocks: 2-3x faster than SuperLU's COLAMD ordering on QVBS models, with as
-    little fill or less.  The permuted matrix is gathered once from ``A`` (a policy's
-    chain is not kept unpermuted beside it), in CSR, and factorised as the CSC matrix of
-    its transpose (the same arrays, no conversion), solved with ``trans='T'``: ``M`` has
-    diagonally dominant rows (``C`` is substochastic), so its transpose has diagonally
-    dominant columns and partial pivoting keeps the diagonal.  With a component above
-    ``NATURAL_ORDER_SCC_MAX`` states COLAMD is used as is.  The caller's a-posteriori
-    certificate does not depend on the ordering."""
+    little fill or less.  Inside a component of ``RCM_SCC_MIN`` states or more the order
+    is reverse Cuthill-McKee's on its symmetrised graph (a small profile, which bounds the
+    fill of an LU without pivoting): zeroconf-1000-8's Pmin chain (a component of 85,462
+    states) factorises in 0.6 s against COLAMD's 2.4 s, with 10% more fill.  The
+    permuted matrix is gathered once from ``A`` (a policy's chain is not kept unpermuted
+    beside it), in CSR, and factorised as the CSC matrix of its transpose (the same
+    arrays, no conversion), solved with ``trans='T'``: ``M`` has diagonally dominant rows
+    (``C`` is substochastic), so its transpose has diagonally dominant columns and partial
+    pivoting keeps the diagonal.  The caller's a-posteriori certificate does not depend on
+    the ordering."""
     import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
 
     C = A if rows is None else A[rows]
@@ -357,21 +395,8 @@ def _sparse_lu_solve(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray | None = 
     from scipy.sparse.csgraph import connected_components  # lazy: ~50 ms of start-up
     ncomp, lab = connected_components(G, directed=True, connection="strong")
     del G
-    size = np.bincount(lab, minlength=ncomp)
-    if size.max(initial=0) > NATURAL_ORDER_SCC_MAX:
-        M = (sp.identity(m, format="csr") - C).tocsr()
-        del C
-        lu = spla.splu(M.tocsc(), **_SUPERLU_OPTIONS)
-        x = lu.solve(c)
-        x += lu.solve(c - M @ x)
-        if not certificate:
-            return x, None, None
-        return x, lu.solve(np.ones(m)), _residual_bound(M, x, c)
-    del size
     idt = index_dtype(m + 1)
-    # scipy numbers the components in reverse topological order (successors first); were
-    # it otherwise, only the fill would suffer, not the solution
-    perm = np.argsort(-lab, kind="stable").astype(idt)
+    perm = _scc_order(C, ncomp, lab).astype(idt)
     del lab
     pos = np.empty(m, idt)
     pos[perm] = np.arange(m, dtype=idt)
@@ -396,15 +421,12 @@ def _sparse_lu_solve(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray | None = 
                                                np.diff(Mp.indptr))).all():
         # an acyclic chain (wlan-2 under a policy): upper triangular in that order, one
         # compiled back substitution
-        def solve(r, T=Mp):
-            return spla.spsolve_triangular(T, r, lower=False)
+        solve = partial(spla.spsolve_triangular, Mp, lower=False)
     else:
         MT = sp.csc_matrix((Mp.data, Mp.indices, Mp.indptr), shape=(m, m))
         lu = spla.splu(MT, permc_spec="NATURAL", **_SUPERLU_OPTIONS)
         del MT
-
-        def solve(r):
-            return lu.solve(r, trans="T")
+        solve = partial(lu.solve, trans="T")
     sol = solve(rhs)
     del rhs
     # one step of iterative refinement of the solution (a solve with the factors at hand):
