@@ -7,8 +7,8 @@
    step (sorting every row), a step through the cached resolution on an unchanged vector (the
    order check and one sparse product), and the mean cost per iteration of 100 iterations
    x <- step(x) from a target indicator (what value iteration does: orders change early and
-   settle), the last against 100 nominal iterations (best of 3 alternating runs).  Target:
-   robust within 3x of nominal.  Then the amortised steps (``stale=True``: the resolution's
+   settle), the last against 100 nominal iterations (best of 3 alternating runs).  Then the
+   amortised steps (``stale=True``: the resolution's
    check only every few steps, what the solver's lower iterate of a maximising nature does)
    with how far they lag the exact iterate after the 100 iterations, and the whole robust
    solve of ``Pminmax [phi U target]`` with and without them (time of the iteration phase
@@ -22,7 +22,9 @@
    cold (the first call in a fresh process, after the imports) and warm (best of 5 in one
    process), as ratios measured in the same run; then the interval ADAS MDP build and its
    Pminmax check timed separately.
-3. The largest case of SPEC.md section 9: (3,21,19,68), 448,145 states nominally.
+3. The largest case of SPEC.md section 9: (3,21,19,68), 448,145 states nominally: the
+   interval MDP's build and Pminmax check, the nominal build and check, and the whole
+   ``robust_synthesize`` (CPU and wall time).
 
 Run: ``PYTHONPATH=src python benchmarks/bench_robust.py [--quick]`` (``--quick`` skips 3).
 """
@@ -35,7 +37,7 @@ import time
 
 import numpy as np
 
-from _common import DEFAULT_TABLES, best_of
+from _common import DEFAULT_TABLES
 
 import mcadas
 from mcadas.adas import Scenario, load_tables
@@ -108,8 +110,9 @@ def step_ratio(imdp, label, repeat=20, iters=100):
     print(f"  nominal Bellman step {t_nom * 1e3:8.2f} ms   fresh robust step "
           f"{t_rob * 1e3:8.2f} ms ({t_rob / t_nom:.2f}x)   cached, same vector "
           f"{t_cached * 1e3:8.2f} ms ({t_cached / t_nom:.2f}x)")
-    print(f"  {iters} iterations: nominal {it_nom * 1e3:8.2f} ms/it   robust "
-          f"{it_rob * 1e3:8.2f} ms/it   ratio {it_rob / it_nom:.2f}x (target <= 3x)   "
+    print(f"  {iters} iterations: nominal {it_nom * 1e3:8.2f} ms/it   robust exact "
+          f"{it_rob * 1e3:8.2f} ms/it   ratio {it_rob / it_nom:.2f}x (cached exact steps: "
+          f"the certification's, a minimising nature's lower iterate)   "
           f"(fresh greedy every step: {it_fresh * 1e3:.2f} ms/it, {it_fresh / it_nom:.2f}x)")
     if has_stale:
         print(f"  amortised (stale=True, the lower iterate of a maximising nature in the solver): "
@@ -204,9 +207,9 @@ from mcadas.adas import Scenario, load_tables
 from mcadas.adas.robust import robust_synthesize
 from mcadas.adas.synthesis import synthesize
 tables = load_tables(DEFAULT_TABLES / "adas_v5")
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 {call}(Scenario("average", 25, 15, 50), tables)
-print(time.perf_counter() - t0)
+print(time.perf_counter() - t0, time.process_time() - c0)
 """
 
 
@@ -223,32 +226,53 @@ def synthesis_ratio(sc, tables, repeat=5):
     for call in ("synthesize", "robust_synthesize"):
         out = subprocess.run([sys.executable, "-c", _COLD.format(bench=bench, call=call)],
                              capture_output=True, text=True, check=True, env=os.environ)
-        cold[call] = float(out.stdout.split()[-1])
-    t_nom, _ = best_of(lambda: synthesize(sc, tables), repeat)
-    t_rob, r = best_of(lambda: robust_synthesize(sc, tables), repeat)
+        cold[call] = [float(v) for v in out.stdout.split()[-2:]]
+    t_nom, _ = _cpu_best_of(lambda: synthesize(sc, tables), repeat)
+    t_rob, _ = _cpu_best_of(lambda: robust_synthesize(sc, tables), repeat)
+    r = robust_synthesize(sc, tables)
     print(f"headline synthesis {sc}: nominal {r.value:.6f}, robust {r.robust_value:.6f}, "
           f"nominal policy's worst case {r.nominal_worst:.6f}, best case {r.best_case:.6f}")
-    print(f"  cold (first call, fresh process): nominal synthesize "
-          f"{cold['synthesize']:.3f} s, robust_synthesize {cold['robust_synthesize']:.3f} s "
-          f"({cold['robust_synthesize'] / cold['synthesize']:.2f}x)")
-    print(f"  warm (best of {repeat}): nominal synthesize {t_nom:.3f} s, robust_synthesize "
-          f"{t_rob:.3f} s ({t_rob / t_nom:.2f}x; target well under 1 s)")
+    (nw, nc), (rw, rc) = cold["synthesize"], cold["robust_synthesize"]
+    print(f"  cold (first call, fresh process): nominal synthesize {nc:.3f} s CPU "
+          f"({nw:.3f} s wall), robust_synthesize {rc:.3f} s CPU ({rw:.3f} s wall; "
+          f"{rc / nc:.2f}x CPU)")
+    print(f"  warm (best of {repeat}, CPU): nominal synthesize {t_nom:.3f} s, "
+          f"robust_synthesize {t_rob:.3f} s ({t_rob / t_nom:.2f}x; target well under 1 s)")
 
 
-def robust_case(sc, tables, label):
-    t0 = time.perf_counter()
+def robust_case(sc, tables, label, synthesis=False):
+    """The interval ADAS MDP of ``sc``: build and robust Pminmax check (CPU and wall
+    time), the nominal build and check, and with ``synthesis`` the whole
+    ``robust_synthesize`` of the scenario (one call, CPU and wall)."""
+    from mcadas.adas.robust import robust_synthesize
+
+    c0, t0 = time.process_time(), time.perf_counter()
     m, info = interval_adas_mdp(sc, tables, confidence=0.95)
-    t_build = time.perf_counter() - t0
+    c_build, t_build = time.process_time() - c0, time.perf_counter() - t0
+    c0 = time.process_time()
     r = mcadas.check(m, "Pminmax=? [F crash]")
-    nom_t0 = time.perf_counter()
+    c_check = time.process_time() - c0
+    c0, nom_t0 = time.process_time(), time.perf_counter()
     nominal = mcadas.adas.build_adas_mdp(sc, tables)
-    nb = time.perf_counter() - nom_t0
+    nc, nb = time.process_time() - c0, time.perf_counter() - nom_t0
+    c0 = time.process_time()
     rn = mcadas.check(nominal, "Pmin=? [F crash]")
+    nck = time.process_time() - c0
     print(f"{label} {sc}: interval MDP {m.n_states} states, {m.n_choices} choices, "
           f"{m.n_transitions} transitions, {info.rows_used} table rows")
-    print(f"  build {t_build:.2f} s, robust check Pminmax {r.time_s:.3f} s "
-          f"({r.method}, {r.accuracy}): {r.value:.6f}")
-    print(f"  nominal: build {nb:.2f} s, check Pmin {rn.time_s:.3f} s: {rn.value:.6f}")
+    print(f"  build {c_build:.2f} s CPU ({t_build:.2f} s wall), robust check Pminmax "
+          f"{c_check:.3f} s CPU ({r.time_s:.3f} s wall; {r.method}, {r.accuracy}): "
+          f"{r.value:.6f}")
+    print(f"  nominal: build {nc:.2f} s CPU ({nb:.2f} s wall), check Pmin {nck:.3f} s CPU "
+          f"({rn.time_s:.3f} s wall): {rn.value:.6f}")
+    if synthesis:
+        del m, nominal
+        c0, t0 = time.process_time(), time.perf_counter()
+        s = robust_synthesize(sc, tables)
+        cs, ts = time.process_time() - c0, time.perf_counter() - t0
+        print(f"  robust_synthesize (mcadas adas synthesize --confidence 0.95): {cs:.2f} s CPU "
+              f"({ts:.2f} s wall; target a few seconds): nominal {s.value:.6f}, robust "
+              f"{s.robust_value:.6f}, nominal policy's worst case {s.nominal_worst:.6f}")
     return r
 
 
@@ -264,7 +288,7 @@ def main(argv=None):
     tables = load_tables(DEFAULT_TABLES / "adas_v5")
     head = Scenario("average", 25, 15, 50)
     if args.largest_only:
-        robust_case(Scenario("cautious", 21, 19, 68), tables, "largest")
+        robust_case(Scenario("cautious", 21, 19, 68), tables, "largest", synthesis=True)
         return 0
     if args.synthesis_only:
         synthesis_ratio(head, tables)
@@ -280,7 +304,7 @@ def main(argv=None):
     synthesis_ratio(head, tables)
     robust_case(head, tables, "headline")
     if not args.quick:
-        robust_case(Scenario("cautious", 21, 19, 68), tables, "largest")
+        robust_case(Scenario("cautious", 21, 19, 68), tables, "largest", synthesis=True)
     return 0
 
 
