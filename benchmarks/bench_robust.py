@@ -121,14 +121,15 @@ def step_ratio(imdp, label, repeat=20, iters=100):
     return it_rob / it_nom
 
 
-def solve_ratio(imdp, label, repeat=3):
+def solve_ratio(imdp, label, repeat=3, nature="max", variants=(False, True)):
     """The robust reachability solve (interval iteration, robust steps on both sides, then
     the exact certification) with the amortised lower iterate and without it (the exact
     cached steps on both sides; iterations of both sides are counted once).  The cost per
     iteration counts the whole iteration phase (robust steps, checks and repairs, tests,
     certification, bookkeeping: everything after the graph precomputations), in CPU time,
     against one nominal iteration ``x <- step(x)`` on the same matrix (100 of them per
-    run); best of ``repeat`` runs, the nominal and the robust runs alternating.
+    run); best of ``repeat`` runs, the nominal and the robust runs alternating.  ``nature``
+    "min" solves ``Pminmin`` instead (its lower iterate takes exact steps).
     """
     import mcadas.engine.robust as er
 
@@ -154,12 +155,12 @@ def solve_ratio(imdp, label, repeat=3):
     er._solve = timed
     try:
         for _ in range(repeat):
-            for amort in (False, True):
+            for amort in variants:
                 t_nom = min(t_nom, _iterate(nominal, x0.copy(), target, 100))
                 er._AMORTISE = amort
                 spent.clear()
                 t0 = time.process_time()
-                r = er.robust_until_probabilities(imdp, phi, target, nature="max", ctrl="min")
+                r = er.robust_until_probabilities(imdp, phi, target, nature=nature, ctrl="min")
                 t = time.process_time() - t0
                 if t < best.get(amort, float("inf")):
                     best[amort], res[amort], it_phase[amort] = t, r, sum(spent)
@@ -169,9 +170,12 @@ def solve_ratio(imdp, label, repeat=3):
     if res[True].iterations == 0 or "acyclic" in res[True].method:
         print(f"  solve: {res[True].method} (no iteration)")
         return
-    print(f"  solve Pminmax [phi U target] (target 1%, not phi 2% of the states): nominal "
-          f"iteration {t_nom * 1e3:.2f} ms")
-    for amort, name in ((False, "exact steps, both sides"), (True, "amortised lower side")):
+    print(f"  solve Pmin{nature} [phi U target] (target 1%, not phi 2% of the states): "
+          f"nominal iteration {t_nom * 1e3:.2f} ms")
+    amortised = "amortised lower side" if nature == "max" else "certified upper side"
+    for amort, name in ((False, "exact steps, both sides"), (True, amortised)):
+        if amort not in res:
+            continue
         r = res[amort]
         ti = it_phase[amort]
         print(f"    {name:24s} {best[amort]:6.2f} s (iteration phase {ti:6.2f} s, the rest "
@@ -179,6 +183,8 @@ def solve_ratio(imdp, label, repeat=3):
               f"{ti / r.iterations * 1e3:7.2f} ms/it "
               f"({ti / r.iterations / t_nom:.2f}x a nominal iteration; target <= 3x), "
               f"{r.method}, max gap {float(np.max(r.upper - r.lower)):.1e}")
+    if len(res) < 2:
+        return it_phase[True] / res[True].iterations / t_nom
     d = float(np.max(np.abs(res[True].values - res[False].values)))
     print(f"    values differ by at most {d:.1e}; bounds overlap: "
           f"{bool((res[True].lower <= res[False].upper + 1e-12).all() and (res[False].lower <= res[True].upper + 1e-12).all())}")
@@ -299,6 +305,8 @@ def main(argv=None):
     syn = synthetic()
     step_ratio(syn, "synthetic: every row an interval row")
     solve_ratio(syn, "synthetic: every row an interval row")
+    solve_ratio(syn, "synthetic: every row an interval row", repeat=2, nature="min",
+                variants=(True,))
     if args.steps_only:
         return 0
     synthesis_ratio(head, tables)

@@ -674,8 +674,7 @@ class RobustBellman:
         if st["track"] and epochs:
             tmp = st["tmp"]
             np.subtract(x, st["prev"], out=tmp)
-            np.abs(tmp, out=tmp)
-            step = float(tmp.max()) if tmp.size else 0.0
+            step = max(float(tmp.max()), -float(tmp.min())) if tmp.size else 0.0
             np.copyto(st["prev"], x)
         moved = st["moved"] + step
         # a check's margin shrinks by at most 2 * moved (margins are exact in sign)
@@ -702,9 +701,7 @@ class RobustBellman:
                 sel = bad[(bad >= lo_r) & (bad < hi_r)]
                 if not sel.size:
                     continue
-                mark = np.zeros(k, bool)
-                mark[(sel - lo_r) % k] = True
-                idx = np.flatnonzero(mark)
+                idx = np.unique((sel - lo_r) % k)
                 if idx.size > k * _LAZY_ENTER:   # many: fresh greedy steps for a while
                     full = True
                     break
@@ -730,10 +727,12 @@ class RobustBellman:
                 st["near"] = np.zeros(0, np.int64)
             elif st["thresh"] >= 0:
                 # the checks of rows solved again have unknown margins: watch them too
-                mask = np.zeros(nchk, bool)
-                mask[st["near"]] = True
-                mask[np.concatenate(added)] = True
-                st["near"] = np.flatnonzero(mask)
+                # (``near_mask`` marks the watched checks of this epoch)
+                mask = st["near_mask"]
+                a = np.concatenate(added)
+                a = a[~mask[a]]
+                mask[a] = True
+                st["near"] = np.concatenate([st["near"], a])
         if self._b_any:
             out += self.b
         return out
@@ -772,6 +771,9 @@ class RobustBellman:
                 thresh = 0.0
                 near = near[gap[near] < 0]
         st["thresh"], st["near"] = thresh, near
+        mask = np.zeros(nchk, bool)
+        mask[near] = True
+        st["near_mask"] = mask
 
 
     def argopt(self, q: np.ndarray, v: np.ndarray | None = None, tol: float = 0.0
@@ -1130,10 +1132,12 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
     # take exact robust steps
     stale_lo = _AMORTISE and nature == "max"
     stale_up = _AMORTISE and nature == "min"
-    # with an amortised lower side the upper bound comes from the certification alone (the
-    # exact upper iterate would cost more than everything else); after two failed
-    # certifications the upper iterate joins
-    iterate_up = upper_known and not stale_lo
+    # amortised, the upper bound comes from the certification alone: with an amortised
+    # lower side the exact upper iterate would cost more than everything else, and with a
+    # minimising nature the exact lower iterate dominates and the upper iterate (stale
+    # steps) would add a step per iteration that the certification makes unnecessary; after
+    # two failed certifications the upper iterate joins
+    iterate_up = upper_known and not _AMORTISE
     failed = 0
     d = np.empty(m)
     # the changes are tested every few iterations (their cost is that of a fraction of a
@@ -1180,7 +1184,7 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
                 return done(z_lo, z_u, "interval (robust, verified upper bound)")
             inner = max(goal / 3, 1e-16)
             failed += 1
-            iterate_up = upper_known and (not stale_lo or failed >= 2)
+            iterate_up = upper_known and (not _AMORTISE or failed >= 2)
         if kind != "prob" and not float(lo_v.max(initial=0.0)) <= 1e300:
             # (probabilities stay in [0, 1]; expected rewards may grow without bound)
             raise NumericalError("values overflow: expected rewards are not finite")
