@@ -534,3 +534,51 @@ def test_a_scheduler_too_large_is_refused(monkeypatch):
     with pytest.raises(UnsupportedError, match="a choice per state and epoch"):
         mcadas.check(_mdp(), 'Pmax=? [F{"cost"}<=9 "goal"]', scheduler=True)
     assert mcadas.check(_mdp(), 'Pmax=? [F{"cost"}<=9 "goal"]').value > 0.9
+
+
+# ------------------------------------------------------------------------------ cyclic MDP parts
+def _ring(n, seed=0):
+    """A ring of n states, goal 0 and an absorbing fail state n: at every other state a free
+    'walk' (+1 / -1 / stay, a tiny chance of failing: a slowly mixing zero-reward part) or a
+    'jump' of cost 1 (forward by 1..5 with probability 1/2, fail with 1/20)."""
+    from mcadas.models import Mdp
+
+    rng = np.random.default_rng(seed)
+    s = np.arange(1, n)
+    k = s.size
+    p, q = rng.uniform(0.1, 0.45, k), rng.uniform(0.1, 0.45, k)
+    eps = rng.uniform(0, 1e-3, k)
+    jump = np.minimum(s + rng.integers(1, 6, k), n) % n
+    rs = np.concatenate([[0], np.repeat(s, 2), [n]])
+    R = rs.size
+    walk = 1 + 2 * np.arange(k)
+    row = np.concatenate([[0], np.repeat(walk, 4), np.repeat(walk + 1, 3), [R - 1]])
+    col = np.concatenate([[0], np.stack([(s + 1) % n, s - 1, np.full(k, n), s], 1).ravel(),
+                          np.stack([jump, np.full(k, n), s], 1).ravel(), [n]])
+    prob = np.concatenate([[1.0], np.stack([p, q, eps, 1 - p - q - eps], 1).ravel(),
+                           np.tile([0.5, 0.05, 0.45], k), [1.0]])
+    cost = np.zeros(R)
+    cost[walk + 1] = 1
+    goal = np.zeros(n + 1, bool)
+    goal[0] = True
+    return Mdp.from_arrays(n + 1, rs, row, col, prob, initial_states=[n // 2],
+                           labels={"goal": goal}, rewards={"cost": RewardModel(action=cost)})
+
+
+@pytest.mark.parametrize("opt", ["min", "max"])
+def test_cyclic_mdp_part_by_policy_iteration_against_the_unfolded_model(opt):
+    # the zero-reward part (the walks) is one cycle: every epoch is solved by policy
+    # iteration on factored policies, certified by a bound on the steps within the part
+    m = _ring(40)
+    cost = m.rewards["cost"].per_row(m.row_state)
+    r = mcadas.check(m, f'P{opt}=? [F{{"cost"}}<=6 "goal"]')
+    assert "policy (factored per policy)" in r.method
+    assert str(r.accuracy) == "bounded"
+    prod, start, ok = _unfold(m, [(cost, "upper", 6)])
+    K = prod.n_states // m.n_states
+    want = mcadas.engine.until_probabilities(prod, np.ones(prod.n_states, bool),
+                                             np.repeat(m.labels["goal"], K) & ok, opt=opt)
+    assert np.allclose(r.values, want.values[start], atol=1e-6)
+    # both are certified: the intervals overlap
+    assert (r.lower <= want.upper[start]).all() and (r.upper >= want.lower[start]).all()
+    assert (r.upper - r.lower).max() < 1e-6

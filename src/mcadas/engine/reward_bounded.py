@@ -48,13 +48,14 @@ from . import graph
 from ._common import check_mask, check_opt
 from .acyclic import (TRIANGULAR_MIN, LayerPlan, acyclic_layers, layer_blocks, layer_plan,
                       layered_pass, one_solve, with_rhs)
-from .dispatch import solve_system
+from .dispatch import POLICY_ITERATION_LIMIT, solve_system
 from .env import SolverEnv, resolve_env
 from .probabilities import until_probabilities
 from .result import Accuracy, NumericResult, weakest
 from .schedulers import progress_choice
-from .solvers import UNIT_ROUNDOFF, collapse_end_components
-from .system import System, make_system
+from .solvers import (NATURAL_ORDER_SCC_MAX, UNIT_ROUNDOFF, collapse_end_components,
+                      greedy_policy)
+from .system import Bellman, System, make_system
 
 __all__ = ["RewardDimension", "reward_bounded_until_probabilities"]
 
@@ -152,6 +153,7 @@ class _Structure:
     layers: np.ndarray | None   # acyclic layers of `work` when it is acyclic
     plan: LayerPlan | None = None   # their backward pass, built once for every epoch
     linear: _LinearEpochs | None | bool = None   # a DTMC's factored I - A (False: none)
+    policy: _PolicyEpochs | None | bool = None   # a cyclic MDP's policy solver (False: none)
 
 
 class _GraphOf:
@@ -518,7 +520,13 @@ def _solve(st: _Structure, b: np.ndarray, opt, env) -> NumericResult:
         q = st.work
         valid = q.rows >= 0
         work = _replace(q, b=np.where(valid, b[np.where(valid, q.rows, 0)], 0.0))
-    if st.plan is not None and env.method in ("auto", "acyclic", "topological"):
+    # a cyclic MDP part: policy iteration on factored policies (None: not applicable, or
+    # its certificate failed)
+    pe = _policy_epochs(st, env)
+    out = pe.solve(work.b, opt) if pe is not None else None
+    if out is not None:
+        pass
+    elif st.plan is not None and env.method in ("auto", "acyclic", "topological"):
         # acyclic: the backward pass planned once for every epoch
         x = layered_pass(with_rhs(st.plan, work.b[st.plan.order]),
                          None if work.deterministic else opt)
@@ -535,3 +543,192 @@ def _solve(st: _Structure, b: np.ndarray, opt, env) -> NumericResult:
         out = out.replace(values=out.values[st.back], lower=out.lower[st.back],
                           upper=out.upper[st.back])
     return out
+
+
+def _policy_epochs(st: _Structure, env) -> _PolicyEpochs | None:
+    """The structure's policy-iteration solver when its part is a cyclic MDP (made on first
+    use), else None."""
+    if st.policy is None:
+        st.policy = False
+        if st.work is not None and st.layers is None and not st.work.deterministic and \
+                env.method in ("auto", "policy") and 0 < st.work.m <= POLICY_ITERATION_LIMIT:
+            try:
+                st.policy = _PolicyEpochs(st.work)
+            except (NumericalError, RuntimeError, MemoryError, Warning):
+                pass
+    return st.policy if isinstance(st.policy, _PolicyEpochs) else None
+
+
+class _PolicyEpochs:
+    """The epochs of an MDP whose zero-reward part is cyclic: the matrix ``A`` of the
+    system is the same in every epoch, only ``b`` (what the exits lead to) changes.  So
+
+    * each epoch runs policy iteration from the previous epoch's optimal policy (usually
+      optimal again: one policy evaluation), and the sparse LU of ``I - A_sigma`` is kept
+      for the last policies, so an unchanged policy costs two triangular solves;
+    * the result is certified without iterating on the (possibly slowly mixing) part:
+      ``y``, a sound upper bound on the expected number of steps before the system is left
+      under *any* scheduler (``A_r y <= y - beta`` for every row ``r``), is computed once;
+      then for any ``x`` with ``|Phi(x) - x| <= rho``, ``x + e y`` with ``e beta >= rho``
+      satisfies ``Phi(u) <= u`` and ``x - e y`` satisfies ``Phi(l) >= l``, for min as for
+      max (Phi(x + e y) <= Phi(x) + e max_r A_r y).  The fixpoint is unique (no end
+      component is left: Prob0E pruned them for min, they are collapsed for max), so by
+      Park induction the value lies in ``[l, u]``; both are checked once more with the
+      Bellman operator and the rounding slack of :func:`~mcadas.engine.solvers.certify`.
+
+    Interval iteration on a slowly mixing part (a random walk on a ring) needs millions of
+    steps per epoch; this costs a few triangular solves.  The certified error is about the
+    rounding error times ``y`` (the condition of the part), whatever the precision asked
+    for; the epochs propagate whatever bounds they get, as with :class:`_LinearEpochs`."""
+
+    #: factorisations kept (the policies of the last epochs, and of ``y``)
+    KEEP = 3
+    #: policy evaluations per epoch before the policy at hand is certified as it is
+    MAX_STEPS = 60
+    #: value-iteration steps between two evaluations (one SpMV each; an LU costs ~100)
+    VI_STEPS = 16
+
+    def __init__(self, system: System):
+        from collections import OrderedDict
+        self.system = system
+        self.A = system.A.tocsr()
+        self.starts = system.gs[:-1]
+        self.k = int(np.diff(self.A.indptr).max(initial=1)) + 2
+        self.gamma = (self.k + 1) * UNIT_ROUNDOFF
+        self.lus: OrderedDict[bytes, Callable] = OrderedDict()
+        self.bells = {o: Bellman(system, o) for o in ("min", "max")}
+        self.choice: dict[str, np.ndarray] = {}
+        self.evaluations = 0
+        # y: the most expected steps to leave the system (every scheduler is proper here)
+        ones = np.ones(system.n_rows)
+        start = greedy_policy(_replace(system, b=ones), "max")
+        y, _, _ = self._iterate(ones, "max", start)
+        if not (np.isfinite(y).all() and (y >= 0).all()) or \
+                UNIT_ROUNDOFF * float(y.max(initial=0)) >= 1e-3:
+            raise NumericalError("ill-conditioned epoch system")
+        # exact A_r y <= fl(A_r y) (1 + 2 gamma) (entries and y are non-negative)
+        ay = self.bells["max"].reduce(self.A @ y) * (1 + 2 * self.gamma)
+        beta = float(np.min(y - ay, initial=np.inf)) * (1 - 1e-9)
+        if not beta >= 0.25:
+            raise NumericalError("no certified bound on the steps within the epoch system")
+        self.y, self.beta = y, beta
+
+    def _evaluate(self, choice: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """The value of the policy ``choice`` for right-hand side ``b`` (one LU per policy,
+        kept for the next epochs; one step of iterative refinement)."""
+        rows = self.starts + choice
+        key = choice.tobytes()
+        solve = self.lus.get(key)
+        Asig = self.A[rows]
+        m = self.system.m
+        M = (sp.identity(m, format="csr") - Asig).tocsr()
+        if solve is None:
+            solve = _factor(M)
+            self.lus[key] = solve
+            if len(self.lus) > self.KEEP:
+                self.lus.popitem(last=False)
+        else:
+            self.lus.move_to_end(key)
+        bs = b[rows]
+        x = solve(bs)
+        # iterative refinement with residuals in extended precision: the solution to about
+        # the rounding of x itself, whatever the condition of I - A_sigma (a slowly mixing
+        # part has condition ~ the expected time to leave it, 1e6 on a 3000-state ring)
+        Ml = M.astype(np.longdouble)
+        bl = bs.astype(np.longdouble)
+        xl = x.astype(np.longdouble)
+        for _ in range(2):
+            xl += solve((bl - Ml @ xl).astype(float))
+        self.evaluations += 1
+        return xl.astype(float)
+
+    def _iterate(self, b: np.ndarray, opt: str, choice: np.ndarray):
+        """Howard's policy iteration from ``choice``: ``(x, choice, Phi(x))``."""
+        bell = self.bells[opt]
+        choice = choice.astype(np.int64, copy=True)
+        for _ in range(self.MAX_STEPS):
+            x = self._evaluate(choice, b)
+            if not np.isfinite(x).all():
+                raise NumericalError("policy evaluation failed")
+            q = self.A @ x
+            q += b
+            best = bell.reduce(q)
+            cur = q[self.starts + choice]
+            # switch on an improvement above the rounding of q only (and above 1e-18 of the
+            # largest value: subnormal values far from the target carry no precision)
+            floor = 1e-2 * UNIT_ROUNDOFF * float(np.max(np.abs(x), initial=0)) + 1e-300
+            tol = 16 * self.gamma * np.maximum(np.abs(best), np.abs(cur)) + floor
+            better = (best > cur + tol) if opt == "max" else (best < cur - tol)
+            if not better.any():
+                break
+            # a few value-iteration steps from x (a sub-solution for max, a super-solution
+            # for min, so the greedy policy of the iterate improves on the evaluated one):
+            # on a slowly mixing part a switch moves the optimal policy's boundary by one
+            # state per evaluation, the steps move it by up to VI_STEPS
+            v = best
+            for _ in range(self.VI_STEPS):
+                qv = self.A @ v
+                qv += b
+                v = bell.reduce(qv)
+            choice = bell.argopt(qv, v, tol=floor, prefer=choice)
+        return x, choice, best
+
+    def solve(self, b: np.ndarray, opt: str) -> NumericResult | None:
+        """The epoch with right-hand side ``b``, certified; None if the certificate fails."""
+        start = self.choice.get(opt)
+        if start is None:
+            start = greedy_policy(_replace(self.system, b=b), opt)
+        before = self.evaluations
+        try:
+            x, choice, phi = self._iterate(b, opt, start)
+        except (NumericalError, RuntimeError, Warning):
+            return None
+        self.choice[opt] = choice
+        bell = self.bells[opt]
+        # |Phi(x) - x| exactly, from the computed one and the rounding of computing it
+        rho = float(np.max(np.abs(phi - x), initial=0)) + \
+            2 * self.gamma * float(np.max(phi, initial=0)) + 1e-300
+        xmax = float(np.max(np.abs(x), initial=0))
+        e = 2 * (rho + 4 * UNIT_ROUNDOFF * xmax) / self.beta
+        tiny = (self.k + 1) * np.finfo(float).smallest_subnormal
+        for _ in range(4):
+            u = np.minimum(x + e * self.y, 1.0)
+            lo = np.maximum(x - e * self.y, 0.0)
+            qu = self.A @ u
+            qu += b
+            bu = bell.reduce(qu)
+            ql = self.A @ lo
+            ql += b
+            bl = bell.reduce(ql)
+            if (bu <= u + 2 * self.gamma * bu + tiny).all() and \
+                    (bl >= lo - 2 * self.gamma * bl - tiny).all():
+                return NumericResult(np.clip(x, lo, u), lo, u, Accuracy.BOUNDED,
+                                     "policy (factored per policy)",
+                                     self.evaluations - before)
+            e *= 16
+        return None
+
+
+def _factor(M: sp.csr_matrix) -> Callable[[np.ndarray], np.ndarray]:
+    """``r -> M^-1 r`` for ``M = I - A_sigma`` (SuperLU, once): in a topological order of
+    the strongly connected components (sources first) without reordering when no component
+    is large, as :func:`mcadas.engine.solvers.linear_solve` does, else COLAMD."""
+    import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
+
+    m = M.shape[0]
+    ncomp, lab = graph.edge_sccs(m, graph.nnz_rows(M), M.indices)
+    if np.bincount(lab, minlength=ncomp).max(initial=0) > NATURAL_ORDER_SCC_MAX:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            lu = spla.splu(M.tocsc())
+        return lu.solve
+    perm = np.argsort(-lab, kind="stable")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lu = spla.splu(M[perm][:, perm].tocsc(), permc_spec="NATURAL")
+
+    def solve(r: np.ndarray) -> np.ndarray:
+        out = np.empty(m)
+        out[perm] = lu.solve(r[perm])
+        return out
+    return solve
