@@ -53,7 +53,7 @@ from .env import SolverEnv, resolve_env
 from .probabilities import until_probabilities
 from .result import Accuracy, NumericResult, weakest
 from .schedulers import progress_choice
-from .solvers import (NATURAL_ORDER_SCC_MAX, UNIT_ROUNDOFF, collapse_end_components,
+from .solvers import (_SUPERLU_OPTIONS, UNIT_ROUNDOFF, _scc_order, collapse_end_components,
                       greedy_policy)
 from .system import Bellman, System, make_system
 
@@ -710,25 +710,25 @@ class _PolicyEpochs:
 
 
 def _factor(M: sp.csr_matrix) -> Callable[[np.ndarray], np.ndarray]:
-    """``r -> M^-1 r`` for ``M = I - A_sigma`` (SuperLU, once): in a topological order of
-    the strongly connected components (sources first) without reordering when no component
-    is large, as :func:`mcadas.engine.solvers.linear_solve` does, else COLAMD."""
+    """``r -> M^-1 r`` for ``M = I - A_sigma`` (SuperLU, once), in the order of
+    :func:`mcadas.engine.solvers._sparse_lu_solve`: the strongly connected components in
+    topological order, reverse Cuthill-McKee inside the large ones, no reordering by
+    SuperLU, and the transpose factorised (its columns are diagonally dominant)."""
     import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
+    from scipy.sparse.csgraph import connected_components
 
     m = M.shape[0]
-    ncomp, lab = graph.edge_sccs(m, graph.nnz_rows(M), M.indices)
-    if np.bincount(lab, minlength=ncomp).max(initial=0) > NATURAL_ORDER_SCC_MAX:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            lu = spla.splu(M.tocsc())
-        return lu.solve
-    perm = np.argsort(-lab, kind="stable")
+    ncomp, lab = connected_components(M, directed=True, connection="strong")
+    perm = _scc_order(M, ncomp, lab)
+    Mp = M[perm][:, perm].tocsr()
+    Mp.sort_indices()
+    MT = sp.csc_matrix((Mp.data, Mp.indices, Mp.indptr), shape=(m, m))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        lu = spla.splu(M[perm][:, perm].tocsc(), permc_spec="NATURAL")
+        lu = spla.splu(MT, permc_spec="NATURAL", **_SUPERLU_OPTIONS)
 
     def solve(r: np.ndarray) -> np.ndarray:
         out = np.empty(m)
-        out[perm] = lu.solve(r[perm])
+        out[perm] = lu.solve(r[perm], trans="T")
         return out
     return solve
