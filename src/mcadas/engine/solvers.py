@@ -10,7 +10,6 @@ Prob0E for Pmin, Prob0 for DTMCs and the infinity sets for rewards).
 from __future__ import annotations
 
 import warnings
-from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
@@ -162,6 +161,18 @@ def certify(system: System, opt, x: np.ndarray, env, *, sound_lower: bool = Fals
     check, which is allowed for); one that crosses ``x`` fails, and so do bounds further
     apart than the precision."""
     bell = Bellman(system, opt)
+    # the operator as reduce(q(v)) (bit-identical to bell(v)) for the first applications:
+    # after policy iteration one or two usually certify, and the choice-major kernel of
+    # bell(v) is a copy of the matrix (wlan-6: ~0.4 GB with its construction) that only
+    # pays for itself over many steps
+    applied = [0]
+
+    def phi(v: np.ndarray) -> np.ndarray:
+        applied[0] += 1
+        if applied[0] > 8 or bell.has_kernel():
+            return bell(v)
+        return bell.reduce(bell.q(v))
+
     eps = env.precision
     scale = np.maximum(np.abs(x), 0.0)
     floor = 64 * np.spacing(np.maximum(np.abs(x), 1e-300))
@@ -203,14 +214,14 @@ def certify(system: System, opt, x: np.ndarray, env, *, sound_lower: bool = Fals
         ok_u, ok_l = sound_upper, sound_lower
         for _ in range(verify_iterations + 1):
             if not ok_u:
-                bu = bell(u)
+                bu = phi(u)
                 ok_u = bool((bu <= u + slack(u, bu)).all())
                 if not ok_u:
                     u = bu
                     if (u < x).any():
                         break
             if not ok_l:
-                bl = bell(l)
+                bl = phi(l)
                 ok_l = bool((bl >= l - slack(l, bl)).all())
                 if not ok_l:
                     l = bl
@@ -420,13 +431,30 @@ def _sparse_lu_solve(A: sp.csr_matrix, b: np.ndarray, rows: np.ndarray | None = 
     if ncomp == m and (Mp.indices >= np.repeat(np.arange(m, dtype=idt),
                                                np.diff(Mp.indptr))).all():
         # an acyclic chain (wlan-2 under a policy): upper triangular in that order, one
-        # compiled back substitution
-        solve = partial(spla.spsolve_triangular, Mp, lower=False)
+        # compiled back substitution.  Rows scaled to a unit diagonal once, sharing Mp's
+        # index arrays and solved in place: scipy's triangular solve otherwise copies the
+        # matrix and scales it by a sparse product on every call (wlan-6, 5.0M states:
+        # ~800 MB of temporaries over the two solves of each policy evaluation)
+        d = Mp.diagonal()
+        if not (d > 0).all():
+            raise NumericalError("policy evaluation failed: a state cannot leave its chain")
+        inv_d = 1.0 / d
+        del d
+        S = sp.csr_matrix((Mp.data * np.repeat(inv_d, np.diff(Mp.indptr)), Mp.indices,
+                           Mp.indptr), shape=(m, m))
+        S.has_sorted_indices = True
+
+        def solve(r: np.ndarray) -> np.ndarray:
+            r = r * (inv_d if r.ndim == 1 else inv_d[:, None])
+            return spla.spsolve_triangular(S, r, lower=False, overwrite_A=True,
+                                           overwrite_b=True, unit_diagonal=True)
     else:
         MT = sp.csc_matrix((Mp.data, Mp.indices, Mp.indptr), shape=(m, m))
         lu = spla.splu(MT, permc_spec="NATURAL", **_SUPERLU_OPTIONS)
         del MT
-        solve = partial(lu.solve, trans="T")
+
+        def solve(r: np.ndarray) -> np.ndarray:
+            return lu.solve(r, trans="T")
     sol = solve(rhs)
     del rhs
     # one step of iterative refinement of the solution (a solve with the factors at hand):

@@ -157,6 +157,12 @@ class Bellman:
             r[states] = op(r[states], q[rows])
         return r
 
+    def has_kernel(self) -> bool:
+        """Whether the choice-major kernel of ``__call__`` is built already (a copy of the
+        system's matrix: callers that apply the operator only a few times can use
+        ``reduce(q(x))``, the same values, instead of building it)."""
+        return f"_kernel_{self.opt}" in self.system.__dict__
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """``opt_rows(A x + b)`` per state (``x``: a vector, or an ``m x k`` block whose
         columns are iterated together, reading the matrix once).  The same values as
@@ -251,10 +257,13 @@ class _ChoiceMajor:
         ln = np.diff(A.indptr)[vr]
         lens[valid] = ln
         indptr = np.concatenate([[0], np.cumsum(lens)]).astype(A.indptr.dtype)
-        total = int(ln.sum())
-        owner = np.repeat(np.arange(vr.size), ln)
-        pos = np.arange(total) - np.repeat(np.cumsum(ln) - ln, ln) + A.indptr[vr][owner]
-        self.A = sp.csr_matrix((A.data[pos], A.indices[pos], indptr), shape=(rows.size, m))
+        del lens, ln
+        # the rows in slot order by scipy's compiled row gather (its data and indices are
+        # the new matrix's; the padding rows are empty): no per-entry int64 positions,
+        # which on wlan-6's 11.5M entries were four ~90 MB temporaries
+        sub = A[vr]
+        self.A = sp.csr_matrix((sub.data, sub.indices, indptr), shape=(rows.size, m))
+        del sub
         pad = -np.inf if opt == "max" else np.inf
         self.b = np.full(rows.size, pad)
         self.b[valid] = b[vr]
