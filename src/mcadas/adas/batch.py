@@ -82,7 +82,7 @@ def build_union(system: str, scenarios: Sequence[Scenario], tables, intervention
     k = len(v0s)
     if system == "human":
         R = _human_rules(scenarios[0], tables, lc_decimals=lc_decimals)
-        E = _explore(R, v0s)
+        E = _explore(R, v0s, chain=True)
         return _with_layer_hint(
             Dtmc(_transition_matrix(E, chain=True), initial_states=np.arange(k),
                  labels=_labels(E, R.length, k),

@@ -154,6 +154,9 @@ class _Branches:
         if not isinstance(prob, np.ndarray):
             if prob <= 0.0 and not keep_all:        # zero-probability branches are dropped
                 return
+            if not self.track:      # scalars stay scalars until arrays()
+                self.parts.append((idx, rank, action, float(prob), rows))
+                return
             prob = np.full(n, prob, np.float64)
         elif not keep_all:
             keep = prob > 0.0
@@ -173,8 +176,7 @@ class _Branches:
                                    prob, rows, _full(table_row, n, np.int64),
                                    np.full(n, sign, np.int8)))
             else:
-                self.parts.append((idx, _full(rank, n, np.int64), _full(action, n, np.int64),
-                                   prob, rows))
+                self.parts.append((idx, rank, action, prob, rows))
 
     def arrays(self):
         """(source, rank, action, probability, successor rows, table row, sign); without
@@ -183,9 +185,20 @@ class _Branches:
             e = np.zeros(0, np.int64)
             return (e, e, e, np.zeros(0), np.zeros((0, self.ncol), np.int64),
                     e if self.track else None, e.astype(np.int8) if self.track else None)
-        cols = tuple(np.concatenate([p[j] for p in self.parts])
-                     for j in range(len(self.parts[0])))
-        return cols if self.track else cols + (None, None)
+        parts = self.parts
+        if self.track:
+            return tuple(np.concatenate([p[j] for p in parts]) for j in range(7))
+        counts = [p[0].size for p in parts]
+        out = [np.concatenate([p[0] for p in parts])]
+        for j, dtype in ((1, np.int64), (2, np.int64), (3, np.float64)):
+            vals = [p[j] for p in parts]
+            if not any(isinstance(v, np.ndarray) for v in vals):
+                # per-part scalars: one repeat (the values np.full would give)
+                out.append(np.repeat(np.array(vals, dtype), counts))
+            else:
+                out.append(np.concatenate([_full(v, c, dtype) for v, c in zip(vals, counts)]))
+        out.append(np.concatenate([p[4] for p in parts]))
+        return tuple(out) + (None, None)
 
 
 def _sub(a, mask):
@@ -220,7 +233,7 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
 
     def take(mask):
         idx = mask.nonzero()[0]
-        return idx, (S[idx] if idx.size else S[:0].copy())
+        return idx, (S[idx] if idx.size else S[:0])    # (an empty view: writes change nothing)
 
     # ---------------------------------------------------------------- D1-D4 (mu = 2)
     dm = alive & (S[:, MU] == 2)
@@ -259,7 +272,8 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
 
     # ---------------------------------------------------------------- C1-C3 (mu = 1, lane keeping)
     ctl = alive & (S[:, MU] == 1)
-    if ctl.any():                      # a layer often holds one step kind only
+    has_ctl = bool(ctl.any())
+    if has_ctl:                        # a layer often holds one step kind only
         keep = ctl & (S[:, LC] == 0) & (t < H)
         fits = x <= L - v
         gap = (x1 + v1) - (x + v)
@@ -325,8 +339,9 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
             out.add(idx, 0, DRIVE, 1.0, rows)
 
     # ---------------------------------------------------------------- C4 (mu = 1, lane change)
-    idx, base = take(ctl & (S[:, LC] == 1) & (dist >= 1))               # no horizon guard
-    if idx.size:
+    if has_ctl:
+        idx, base = take(ctl & (S[:, LC] == 1) & (dist >= 1))           # no horizon guard
+    if has_ctl and idx.size:
         ct = R.control
         li = base[:, LANE] - 1
         di = np.minimum(dist[idx], D_LC_MAX) - 1
@@ -392,7 +407,7 @@ def lc_branch_probabilities(control, lc_decimals: int | None = 2):
 def _unique_first_inverse(a: np.ndarray):
     """``np.unique(a, return_index=True, return_inverse=True)`` (first occurrences) in a
     few direct calls: np.unique's own overhead dominates on BFS layers of a few dozen."""
-    o = np.argsort(a, kind="stable")
+    o = a.argsort(kind="stable")
     sa = a[o]
     flag = np.empty(sa.size, bool)
     flag[:1] = True
@@ -457,12 +472,16 @@ def _initial_rows(v0s) -> np.ndarray:
 _ONE_BLOCK = 4096
 
 
-def _explore(R: _Rules, v0s=None) -> _Explored:
+def _explore(R: _Rules, v0s=None, *, chain: bool = False) -> _Explored:
     """Breadth-first reachability by frontier arrays (see the module docstring).
 
     ``v0s`` (distinct ego speeds, default ``(R.v0,)``): explore from all their initial
     states at once; state ``i`` is the initial state of ``v0s[i]``.  The rules do not
-    depend on ``v0``, so the model of one ``v0`` is the part reachable from its state."""
+    depend on ``v0``, so the model of one ``v0`` is the part reachable from its state.
+
+    ``chain`` (rules with one choice per state, the human chain): the entries are sorted
+    by (source, successor) directly and the choice rows are not formed (``row`` is
+    ``src``; ``row_state`` and ``row_action`` stay empty): a chain's matrix needs neither."""
     if R.batch is not None:          # one initial state per scenario, in order
         init = np.column_stack([_initial_rows(R.batch[1]), np.arange(len(R.batch[1]))])
     else:
@@ -506,7 +525,7 @@ def _explore(R: _Rules, v0s=None) -> _Explored:
             uid[f] = bi[hit[f]]
             found |= f
         new = np.flatnonzero(~found)
-        order = np.argsort(first[new], kind="stable")       # BFS order = first appearance
+        order = first[new].argsort(kind="stable")       # BFS order = first appearance
         new_ids = np.empty(new.size, np.int64)
         new_ids[order] = n + np.arange(new.size)
         uid[new] = new_ids
@@ -523,8 +542,25 @@ def _explore(R: _Rules, v0s=None) -> _Explored:
                                       or n_next <= _ONE_BLOCK):
                 (ak, ai), (bk, bi) = known[-2], known[-1]
                 kk = np.concatenate([ak, bk])
-                o = np.argsort(kk, kind="stable")
+                o = kk.argsort(kind="stable")
                 known[-2:] = [(kk[o], np.concatenate([ai, bi])[o])]
+        if chain:
+            # one choice per state: the order of (choice row, successor) below is the
+            # order of (source, successor)
+            dst = uid[inv]
+            eo = (idx * n_next + dst).argsort(kind="stable")
+            s_eo = base + idx[eo]
+            src_l.append(s_eo)
+            dst_l.append(dst[eo])
+            prob_l.append(prob[eo])
+            row_l.append(s_eo)
+            if track:
+                tab_l.append(tab[eo])
+                sign_l.append(sign[eo])
+            frontier = rows[first[new[order]]] if new.size else rows[:0]   # in id order
+            states.append(frontier)
+            base, n = n, n + new.size
+            continue
         # choices of this layer: unique (source, rank), already grouped by source state
         ck = idx * nr + rank
         uck, _, cinv = _unique_first_inverse(ck)
@@ -533,7 +569,7 @@ def _explore(R: _Rules, v0s=None) -> _Explored:
         # entries sorted by (choice row, successor), stable (duplicates keep their order):
         # the model constructors then find them sorted and skip their sort of all entries
         dst = uid[inv]
-        eo = np.argsort(cinv * n_next + dst, kind="stable")
+        eo = (cinv * n_next + dst).argsort(kind="stable")
         src_l.append(base + idx[eo])
         dst_l.append(dst[eo])
         prob_l.append(prob[eo])
@@ -544,13 +580,14 @@ def _explore(R: _Rules, v0s=None) -> _Explored:
         rs_l.append(base + uck // nr)
         ra_l.append(row_act)
         n_rows += uck.size
-        frontier = rows[first[new[np.argsort(new_ids)]]] if new.size else rows[:0]
+        frontier = rows[first[new[order]]] if new.size else rows[:0]   # in id order
         states.append(frontier)
         base, n = n, n + new.size
     cat = np.concatenate
     e = np.zeros(0, np.int64)
-    return _Explored(cat(states), cat(src_l), cat(dst_l), cat(prob_l), cat(row_l), cat(rs_l),
-                     cat(ra_l), cat(dead_l) if dead_l else e, layers,
+    return _Explored(cat(states), cat(src_l), cat(dst_l), cat(prob_l), cat(row_l),
+                     cat(rs_l) if rs_l else e, cat(ra_l) if ra_l else e,
+                     cat(dead_l) if dead_l else e, layers,
                      cat(tab_l) if track else e, cat(sign_l) if track else e.astype(np.int8))
 
 
@@ -666,7 +703,7 @@ def build_human_dtmc(scenario: Scenario, tables: Tables, *, end_absorbing: bool 
     See the module docstring and ``docs/adas-models.md``.
     """
     R = _human_rules(scenario, tables, end_absorbing=end_absorbing, lc_decimals=lc_decimals)
-    E = _explore(R)
+    E = _explore(R, chain=True)
     return _with_layer_hint(
         Dtmc(_transition_matrix(E, chain=True), initial_states=[0],
              labels=_labels(E, R.length), valuations=_valuations(E.states, HUMAN_VARIABLES)),
@@ -704,7 +741,7 @@ def build_human_dtmcs(scenarios: Sequence[Scenario], tables: Tables, *,
         R = replace(_human_rules(group[0], tables, end_absorbing=end_absorbing,
                                  lc_decimals=lc_decimals),
                     batch=(col("driver"), col("v0"), col("v1"), col("x1")))
-        for i, m in zip(idx, _split_chains(_explore(R), R)):
+        for i, m in zip(idx, _split_chains(_explore(R, chain=True), R)):
             out[i] = m
     return [m for m in out if m is not None]
 
