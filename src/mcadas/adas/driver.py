@@ -247,28 +247,28 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
 
         m3 = dm & (lane == 1) & ~pos & (dist >= 1)                          # D3
         m4 = dm & (lane == 2) & pos & (dist >= 1)                           # D4
-        P = np.zeros(len(S))
-        P[m3] = R.dm.p_lane1(_sub(driver, m3), dist[m3], v[m3])
-        P[m4] = R.dm.p_lane2(_sub(driver, m4), dist[m4])
         idx, no = take(m3 | m4)                                             # D5: dist = 0
-        P = P[idx]
-        no[:, MU] = 1
-        yes = no.copy()
-        yes[:, LC] = 1
-        if not R.suggest:
-            out.add(idx, 0, DRIVE, P, yes)
-            out.add(idx, 0, DRIVE, 1.0 - P, no)
-        else:
-            g = R.gamma
-            out.add(idx, 0, SUG_CL, g + (1.0 - g) * P, yes)
-            out.add(idx, 0, SUG_CL, (1.0 - g) * (1.0 - P), no)
-            dec = no.copy()
-            dec[:, A] = R.a_dec
-            out.add(idx, 1, SUG_DEC, g, dec)        # merged with `no` when a = a_dec already
-            out.add(idx, 1, SUG_DEC, (1.0 - g) * P, yes)
-            out.add(idx, 1, SUG_DEC, (1.0 - g) * (1.0 - P), no)
-            out.add(idx, 2, SUG_CON, (1.0 - g) * P, yes)
-            out.add(idx, 2, SUG_CON, g + (1.0 - g) * (1.0 - P), no)
+        if idx.size:
+            # both lookups are valid at every D3/D4 state (dist >= 1): one picked per state
+            d_i, drv = dist[idx], _sub(driver, idx)
+            P = np.where(m3[idx], R.dm.p_lane1(drv, d_i, v[idx]), R.dm.p_lane2(drv, d_i))
+            no[:, MU] = 1
+            yes = no.copy()
+            yes[:, LC] = 1
+            if not R.suggest:
+                out.add(idx, 0, DRIVE, P, yes)
+                out.add(idx, 0, DRIVE, 1.0 - P, no)
+            else:
+                g = R.gamma
+                out.add(idx, 0, SUG_CL, g + (1.0 - g) * P, yes)
+                out.add(idx, 0, SUG_CL, (1.0 - g) * (1.0 - P), no)
+                dec = no.copy()
+                dec[:, A] = R.a_dec
+                out.add(idx, 1, SUG_DEC, g, dec)    # merged with `no` when a = a_dec already
+                out.add(idx, 1, SUG_DEC, (1.0 - g) * P, yes)
+                out.add(idx, 1, SUG_DEC, (1.0 - g) * (1.0 - P), no)
+                out.add(idx, 2, SUG_CON, (1.0 - g) * P, yes)
+                out.add(idx, 2, SUG_CON, g + (1.0 - g) * (1.0 - P), no)
 
     # ---------------------------------------------------------------- C1-C3 (mu = 1, lane keeping)
     ctl = alive & (S[:, MU] == 1)
@@ -282,6 +282,8 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
         def step(mask, *, advance=True):
             """t+1, mu=2, and x+v (advance) or x=length."""
             idx, rows = take(mask)
+            if not idx.size:
+                return idx, rows
             rows[:, T] += 1
             rows[:, MU] = 2
             if advance:
@@ -294,49 +296,55 @@ def _successors(S: np.ndarray, R: _Rules) -> tuple:
         if c1.any():           # most layers hold few of the cases
             # C1, first sub-case: following; the human picks a_h from the acc table
             idx, rows = step(c1 & fits & safe & (dist >= 1))
-            a_h = R.acc.lookup(dist[idx], v[idx])
-            rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-            if R.accel_deltas is None:
-                _check_values(R, A, a_h)        # the acc table's choice, stored as it is
-                rows[:, A] = a_h
-                out.add(idx, 0, DRIVE, 1.0, rows)
-            else:
-                for j, da in enumerate(R.accel_deltas):
-                    na = a_h + da
-                    ok = (na >= A_MIN) & (na <= A_MAX)          # out-of-range options are removed
-                    r = rows[ok].copy()
-                    r[:, A] = na[ok]
-                    out.add(idx[ok], j, _ACCEL0 + j, 1.0, r)
+            if idx.size:
+                a_h = R.acc.lookup(dist[idx], v[idx])
+                rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+                if R.accel_deltas is None:
+                    _check_values(R, A, a_h)        # the acc table's choice, stored as it is
+                    rows[:, A] = a_h
+                    out.add(idx, 0, DRIVE, 1.0, rows)
+                else:
+                    for j, da in enumerate(R.accel_deltas):
+                        na = a_h + da
+                        ok = (na >= A_MIN) & (na <= A_MAX)      # out-of-range options are removed
+                        r = rows[ok].copy()
+                        r[:, A] = na[ok]
+                        out.add(idx[ok], j, _ACCEL0 + j, 1.0, r)
             idx, rows = step(c1 & fits & ~safe)                                 # crash while following
-            rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-            rows[:, CR] = 1
-            out.add(idx, 0, DRIVE, 1.0, rows)
+            if idx.size:
+                rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+                rows[:, CR] = 1
+                out.add(idx, 0, DRIVE, 1.0, rows)
             idx, rows = step(c1 & ~fits & safe, advance=False)
             out.add(idx, 0, DRIVE, 1.0, rows)
             idx, rows = step(c1 & ~fits & ~safe, advance=False)
-            rows[:, CR] = 1
-            out.add(idx, 0, DRIVE, 1.0, rows)
+            if idx.size:
+                rows[:, CR] = 1
+                out.add(idx, 0, DRIVE, 1.0, rows)
 
         c2 = keep & (lane == 1) & pos
         if c2.any():           # most layers hold few of the cases
             idx, rows = step(c2 & fits)
-            va = rows[:, V] + rows[:, A]
-            inside = (va > V_MIN) & (va < V_MAX)
-            rows[:, V] = _clamp_speed(va)
-            rows[inside, A] = 0
-            out.add(idx, 0, DRIVE, 1.0, rows)
+            if idx.size:
+                va = rows[:, V] + rows[:, A]
+                inside = (va > V_MIN) & (va < V_MAX)
+                rows[:, V] = _clamp_speed(va)
+                rows[inside, A] = 0
+                out.add(idx, 0, DRIVE, 1.0, rows)
             idx, rows = step(c2 & ~fits, advance=False)
             out.add(idx, 0, DRIVE, 1.0, rows)
 
         c3 = keep & (lane == 2)
         if c3.any():           # most layers hold few of the cases
             idx, rows = step(c3 & fits)
-            rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-            rows[:, A] = 0
-            out.add(idx, 0, DRIVE, 1.0, rows)
+            if idx.size:
+                rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+                rows[:, A] = 0
+                out.add(idx, 0, DRIVE, 1.0, rows)
             idx, rows = step(c3 & ~fits, advance=False)
-            rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
-            out.add(idx, 0, DRIVE, 1.0, rows)
+            if idx.size:
+                rows[:, V] = _clamp_speed(rows[:, V] + rows[:, A])
+                out.add(idx, 0, DRIVE, 1.0, rows)
 
     # ---------------------------------------------------------------- C4 (mu = 1, lane change)
     if has_ctl:
