@@ -63,8 +63,12 @@ FULL = [
     ("brp-256-5", "dtmc/brp/brp.prism", {"N": 256, "MAX": 5}),      # 21k states, 1.5k levels
     ("brp-512-5", "dtmc/brp/brp.prism", {"N": 512, "MAX": 5}),      # 41k states, 3k levels
     ("brp-1024-5", "dtmc/brp/brp.prism", {"N": 1024, "MAX": 5}),    # 83k states, 6k levels
+    # brp beyond index.json's instances (N <= 64): levels that repeat with a shift, guessed
     ("brp-8192-5", "dtmc/brp/brp.prism", {"N": 8192, "MAX": 5}),    # 664k states, 49k levels
+    ("brp-16384-5", "dtmc/brp/brp.prism", {"N": 16384, "MAX": 5}),  # 1.3M states
+    ("brp-32768-5", "dtmc/brp/brp.prism", {"N": 32768, "MAX": 5}),  # 2.7M states
     ("brp-65536-5", "dtmc/brp/brp.prism", {"N": 65536, "MAX": 5}),  # 5.3M states, 393k levels
+    ("eajs-3", "mdp/eajs/eajs.3.prism", {"energy_capacity": 150, "B": 7}),   # 143k states
     ("crowds-5-20", "dtmc/crowds/crowds.prism", {"TotalRuns": 5, "CrowdSize": 20}),
     ("eajs-5", "mdp/eajs/eajs.5.prism", {"energy_capacity": 250, "B": 11}),
     ("nand-60-1", "dtmc/nand/nand.prism", {"N": 60, "K": 1}),
