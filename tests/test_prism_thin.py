@@ -383,3 +383,28 @@ def test_brp_levels_are_guessed(monkeypatch):
     # most levels come from guesses that were right
     kept = sum(o[0] for o in out if o is not None)
     assert kept >= 0.5 * infos[1].n_levels, (kept, infos[1].n_levels)
+
+
+# 53 bits of state: keys are integers, shifted as integers
+WIDE_PERIODIC = """dtmc
+module m
+  x : [0..400] init 0;
+  c : [0..2] init 0;
+  w : [0..1099511627775] init 5;
+  v : [0..3] init 0;
+  [] c=0 -> (c'=1);
+  [] c=1 -> (c'=2);
+  [] c=2 & x<400 -> (c'=0) & (x'=x+1) & (w'=w+1000);
+  [] c=1 & x>=200 & v<3 -> 0.5:(v'=v+1) + 0.5:(c'=0);
+endmodule
+"""
+
+
+def test_wide_states_are_guessed_with_integer_keys(monkeypatch):
+    out = _spec_outcomes(monkeypatch)
+    a, b, _, infos = _both(WIDE_PERIODIC, monkeypatch=monkeypatch)
+    _assert_same(a, b, infos)
+    # x < 200: c = 0, 1, 2 (v = 0); x = 201..400: c x v = 12 each; x = 200: 11 (c = 0 with
+    # v = 3 comes only from x - 1)
+    assert a.n_states == 200 * 3 + 11 + 200 * 12
+    assert any(o is not None and o[0] > 0 for o in out)
