@@ -81,34 +81,48 @@ def make_system(model, maybe: np.ndarray, known: np.ndarray,
         rows_mask &= allowed_rows
     idt = index_dtype(max(P.shape[0], n) + 1)
     rows = np.flatnonzero(rows_mask).astype(idt)
-    sub = P if rows.size == P.shape[0] else P[rows]
-    del rows_mask
+    every = rows.size == P.shape[0]
     states = np.flatnonzero(maybe).astype(idt)
     new_id = np.full(n, -1, idt)
     new_id[states] = np.arange(states.size, dtype=idt)
+    # row sums over the whole matrix, then the kept rows (the same sums in the same order
+    # as on a row copy): the kept rows are never copied as a matrix of their own (wlan-6:
+    # 190 MB), only the entries of the system are gathered, once
     kv = np.where(maybe, 0.0, known)
-    b = sub @ kv                               # probability mass into known values
-    if row_rewards is not None:
-        b += row_rewards[rows]
+    b = P @ kv                                 # probability mass into known values
     del kv
     outside = (~maybe).astype(float)
-    leave = sub @ outside                      # stored entries are positive, so leave > 0
+    leave = P @ outside                        # stored entries are positive, so leave > 0
     del outside                                # iff the row has an entry outside
+    if not every:
+        b = b[rows]
+        leave = leave[rows]
+    if row_rewards is not None:
+        b += row_rewards[rows]
     closed = leave == 0
-    col_in = maybe[sub.indices]
-    nr = nnz_rows(sub)
-    cnt_in = np.bincount(nr[col_in], minlength=rows.size)
+    nr = nnz_rows(P)
+    own = rs[nr]
+    off = P.indices != own                     # entries off their own state's diagonal
+    del own
+    if not every:
+        kept = rows_mask[nr]
+        off &= kept
+    row_id = nr if every else np.cumsum(rows_mask, dtype=idt)[nr] - 1
+    del nr
+    offdiag = np.bincount(row_id[off], weights=P.data[off], minlength=rows.size)
+    del off
+    col_in = maybe[P.indices]
+    if not every:
+        col_in &= kept
+        del kept
+    cnt_in = np.bincount(row_id[col_in], minlength=rows.size)
+    del row_id
     indptr = np.zeros(rows.size + 1, np.int64)
     np.cumsum(cnt_in, out=indptr[1:])
     del cnt_in
-    A = sp.csr_matrix((sub.data[col_in], new_id[sub.indices[col_in]], indptr),
+    A = sp.csr_matrix((P.data[col_in], new_id[P.indices[col_in]], indptr),
                       shape=(rows.size, states.size))
-    del col_in, indptr
-    own = (rs[rows] if rows.size != P.shape[0] else rs)[nr]
-    off = sub.indices != own
-    del own
-    offdiag = np.bincount(nr[off], weights=sub.data[off], minlength=rows.size)
-    del off, nr, sub
+    del col_in, indptr, rows_mask
     counts = np.bincount(new_id[rs[rows]], minlength=states.size)
     gs = np.zeros(states.size + 1, idt)
     np.cumsum(counts, out=gs[1:])
