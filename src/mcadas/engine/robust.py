@@ -762,12 +762,12 @@ class RobustBellman:
         D = st["D"]
         near = np.flatnonzero((gap < thresh) & (D.data[0::2] != 0))
         for _ in range(6):                          # too many: a shorter epoch
-            if near.size <= nchk // 8:
+            if near.size <= nchk // _NEAR_FRACTION:
                 break
             thresh /= 8
             near = near[gap[near] < thresh]
         else:
-            if near.size > nchk // 8:
+            if near.size > nchk // _NEAR_FRACTION:
                 thresh = 0.0
                 near = near[gap[near] < 0]
         st["thresh"], st["near"] = thresh, near
@@ -803,6 +803,9 @@ class RobustBellman:
 #: solved again, and back to checks when at most this fraction changed in a step
 _LAZY_ENTER = 0.1
 _LAZY_EXIT = 0.05
+
+#: the checks watched between full checks are at most this fraction of all checks
+_NEAR_FRACTION = 4
 
 #: ``stale`` cached steps (:meth:`RobustBellman.q_cached`): at most this many calls through
 #: an unchecked resolution between two checks; the gap grows while repairing the resolution
