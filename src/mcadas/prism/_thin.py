@@ -36,6 +36,11 @@ seen (a direct-mapped table of keys seen, checked every THIN_EVERY levels) are n
 again: they repeat subtrees without first occurrences.  The general step remains the
 reference: an anomaly -- a value out of range, a probability problem, a deadlock that must
 be an error -- makes the builder redo the level the general way, which reports it.
+
+Levels that repeat with a shift (brp: every 12 levels the same states, ``i`` up by 2) are
+guessed instead (:func:`predict`): the builder expands the last period once for all the
+guessed periods (:meth:`ThinPlan.shifted`, linear programs only) and keeps the longest
+prefix of the guess that breadth-first exploration finds (``builder._spec_step``).
 """
 
 from __future__ import annotations
