@@ -81,6 +81,12 @@ def make_system(model, maybe: np.ndarray, known: np.ndarray,
         rows_mask &= allowed_rows
     idt = index_dtype(max(P.shape[0], n) + 1)
     rows = np.flatnonzero(rows_mask).astype(idt)
+    own_state = rs
+    if 2 * rows.size < P.shape[0]:
+        # few rows kept: copy them (the passes below then run over that copy, not over the
+        # whole matrix)
+        P = P[rows]
+        own_state = rs[rows]
     every = rows.size == P.shape[0]
     states = np.flatnonzero(maybe).astype(idt)
     new_id = np.full(n, -1, idt)
@@ -101,7 +107,7 @@ def make_system(model, maybe: np.ndarray, known: np.ndarray,
         b += row_rewards[rows]
     closed = leave == 0
     nr = nnz_rows(P)
-    own = rs[nr]
+    own = own_state[nr]
     off = P.indices != own                     # entries off their own state's diagonal
     del own
     if not every:
