@@ -570,8 +570,13 @@ def _explore(R: _Rules, v0s=None, *, chain: bool = False) -> _Explored:
             base, n = n, n + new.size
             continue
         # choices of this layer: unique (source, rank), already grouped by source state
+        # (a table over the frontier's nf * nr (state, rank) slots: no sort)
         ck = idx * nr + rank
-        uck, _, cinv = _unique_first_inverse(ck)
+        used = np.zeros(nf * nr, bool)
+        used[ck] = True
+        uck = np.flatnonzero(used)
+        slot_row = np.cumsum(used) - 1
+        cinv = slot_row[ck]
         row_act = np.empty(uck.size, np.int64)
         row_act[cinv] = act
         # entries sorted by (choice row, successor), stable (duplicates keep their order):

@@ -317,14 +317,14 @@ def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
     extra = _choice_columns(plan) if reduce is not None else []
     for i, blk in enumerate(layer_blocks(plan)):
         a, b, Ab, den, dead, starts, counts, states = blk
+        # the same operations as (A x + b) / den, in place on the product
+        val = Ab @ x
+        if plan.b.ndim == 2:
+            val += plan.b[a:b]
+        elif use_b:
+            val += plan.b[a:b] if k is None else plan.b[a:b, None]
         with np.errstate(divide="ignore", invalid="ignore"):
-            if plan.b.ndim == 2:
-                val = (Ab @ x + plan.b[a:b]) / den[:, None]
-            elif k is None:
-                val = (Ab @ x + plan.b[a:b]) / den if use_b else (Ab @ x) / den
-            else:
-                val = (Ab @ x + plan.b[a:b, None]) / den[:, None] if use_b \
-                    else (Ab @ x) / den[:, None]
+            val /= den if k is None else den[:, None]
         if lead and reduce is not None:
             score = np.where(dead, bad, val[:, 0])
             red0 = reduce.reduceat(score, starts)
@@ -349,7 +349,9 @@ def layered_pass(plan: LayerPlan, opt: str | None, *, k: int | None = None,
             val = np.where(dead if k is None else dead[:, None], bad, val)
             red = _reduce_rows(reduce, val, starts, counts, extra[i])
             red = np.where(np.isinf(red) & (red == bad), 0.0, red)
-        x[states] = red if targets is None else np.where(targets[states], 1.0, red)
+        if targets is not None:     # (red is a new array: val[starts] or a reduction)
+            np.copyto(red, 1.0, where=targets[states])
+        x[states] = red
         if choice is not None and reduce is not None:
             hit = (val == np.repeat(red, counts))
             idx = np.where(hit, np.arange(b - a), b - a)
