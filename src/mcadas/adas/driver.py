@@ -629,9 +629,15 @@ def _transition_matrix(E: _Explored, *, chain: bool) -> sp.csr_matrix:
 
 
 def _valuations(states: np.ndarray, names) -> Valuations:
+    if states.size and -2**15 <= int(states.min()) and int(states.max()) < 2**15:
+        # one transposing pass into contiguous 16-bit columns (the values are the same;
+        # Valuations narrows each to the type it would pick from the int64 column)
+        by_col = np.ascontiguousarray(states.T, dtype=np.int16)
+    else:
+        by_col = states.T
     cols = {}
     for name in names:
-        c = states[:, _COL_OF[name]]
+        c = by_col[_COL_OF[name]]
         cols[name] = c.astype(bool) if name in _BOOL_COLS else c
     return Valuations(tuple(names), cols)
 
