@@ -582,3 +582,59 @@ def test_cyclic_mdp_part_by_policy_iteration_against_the_unfolded_model(opt):
     # both are certified: the intervals overlap
     assert (r.lower <= want.upper[start]).all() and (r.upper >= want.lower[start]).all()
     assert (r.upper - r.lower).max() < 1e-6
+
+
+# ------------------------------------------------------------------------------ progress
+def test_progress_lines_of_the_epochs_when_asked(monkeypatch, capsys):
+    import mcadas.progress
+
+    monkeypatch.setattr(mcadas.progress, "LOG_INTERVAL", 0.0)   # a line per epoch
+    r = mcadas.check(_loops(), 'P=? [F{"r"}<=5 "goal"]', progress="log")
+    assert r.value == pytest.approx(float((1 - Fraction(1, 3 ** 5)) / 2), abs=1e-9)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("reward-bounded epochs: 1/6 epochs (17%), elapsed")
+    assert [ln.split(":")[1].split()[0] for ln in lines[:6]] == \
+        [f"{i}/6" for i in range(1, 7)]
+    assert lines[-1].startswith("reward-bounded epochs: 6/6 epochs (100%), done in")
+    # two reward-bounded operators: one phase each
+    mcadas.check(_loops(), 'P=? [F{"r"}<=1 "goal"] + P=? [F{"r"}<=2 "goal"]', progress="log")
+    err = capsys.readouterr().err
+    assert "2/2 epochs (100%), done" in err and "3/3 epochs (100%), done" in err
+    # the bar, redrawn in place on one line
+    mcadas.check(_loops(), 'P=? [F{"r"}<=3 "goal"]', progress="bar")
+    err = capsys.readouterr().err
+    assert err.endswith("\n") and err.count("\n") == 1 and "4/4 100.0%" in err
+
+
+def test_no_progress_output_unless_asked(monkeypatch, capsys):
+    import mcadas.progress
+
+    mcadas.check(_loops(), 'P=? [F{"r"}<=5 "goal"]', progress="none")
+    mcadas.check(_loops(), 'P=? [F{"r"}<=5 "goal"]', progress=False)
+    # auto on a stream that is no terminal: log lines only for work of 10 s and more
+    mcadas.check(_loops(), 'P=? [F{"r"}<=5 "goal"]')
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(mcadas.progress, "LOG_INTERVAL", 0.0)
+    mcadas.check(_loops(), 'P=? [F{"r"}<=5 "goal"]', progress="none")
+    assert capsys.readouterr().err == ""
+    with pytest.raises(mcadas.errors.InvalidArgumentError, match="progress must be one of"):
+        mcadas.check(_loops(), 'P=? [F{"r"}<=5 "goal"]', progress="loud")
+
+
+def test_cli_progress_option(tmp_path, monkeypatch, capsys):
+    import mcadas.progress
+    from mcadas.cli import main
+
+    path = tmp_path / "loops.npz"
+    save_model(_loops(), path)
+    prop = 'P=? [F{"r"}<=4 "goal"]'
+    assert main(["check", str(path), prop]) == 0
+    out = capsys.readouterr()
+    assert out.err == "" and out.out.startswith(prop)
+    monkeypatch.setattr(mcadas.progress, "LOG_INTERVAL", 0.0)
+    assert main(["check", str(path), prop, "--progress", "log"]) == 0
+    out = capsys.readouterr()
+    assert out.err.splitlines()[-1].startswith("reward-bounded epochs: 5/5 epochs (100%)")
+    assert out.out.startswith(prop)                  # the results stay on stdout
+    assert main(["check", str(path), prop, "--no-progress"]) == 0
+    assert capsys.readouterr().err == ""

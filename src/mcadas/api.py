@@ -23,6 +23,7 @@ from .models.model import Model
 from .pctl import ast as A
 from .pctl.checker import Checker
 from .pctl.parser import parse_properties, parse_property
+from .progress import ProgressCallback
 from .results import CheckResult
 
 __all__ = ["check", "check_all", "check_many", "load_model", "example_path", "parse_prism"]
@@ -123,7 +124,7 @@ def check(model_or_path: ModelLike, prop: PropertyLike, *, constants: dict | Non
           env: SolverEnv | None = None,
           method: str | None = None, precision: float | None = None,
           relative: bool | None = None, scheduler: bool = False,
-          lex_tolerance: float = 0.0) -> CheckResult:
+          lex_tolerance: float = 0.0, progress: bool | str | None = None) -> CheckResult:
     """Check one property on a model (or a model file).
 
     Parameters
@@ -141,6 +142,10 @@ def check(model_or_path: ModelLike, prop: PropertyLike, *, constants: dict | Non
     lex_tolerance : float
         ``multilex(...)``: accept schedulers within this of the first objective's optimum
         ("within epsilon of the safest"); 0 means exactly optimal.
+    progress : {"auto", "bar", "log", "none"}, bool or None
+        Progress of long runs on stderr (the epochs of a reward-bounded formula), as
+        :mod:`mcadas.progress`: ``None``/``"auto"`` a bar on a terminal, else a log line
+        about every 10 s once the work has run that long; ``False``/``"none"`` nothing.
 
     Returns
     -------
@@ -152,12 +157,17 @@ def check(model_or_path: ModelLike, prop: PropertyLike, *, constants: dict | Non
     node, constants = _with_model_symbols(model, node, constants)
     if constants:
         node = cast(A.Expr, A.substitute(node, constants))
+    hook = ProgressCallback(progress, "reward-bounded epochs", unit="epochs")
     checker = Checker(model, constants=constants, env=_env(env, method, precision, relative),
-                      scheduler=scheduler, lex_tolerance=lex_tolerance)
+                      scheduler=scheduler, lex_tolerance=lex_tolerance,
+                      progress=hook if hook.enabled else None)
     if isinstance(node, (A.Multi, A.MultiLex)):   # fronts, vertices: results of their own
         return checker.check(node, text)
     t0 = time.perf_counter()
-    result, value = checker.evaluate(node)
+    try:
+        result, value = checker.evaluate(node)
+    finally:
+        hook.close(failed=True)             # a run cut short by an error; else a no-op
     r = _result(text, result, value, model, time.perf_counter() - t0,
                 checker.last_value_bounds)
     return _dtmc_scheduler_note(model, r) if scheduler else r

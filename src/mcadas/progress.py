@@ -36,7 +36,7 @@ from typing import TextIO
 
 from .errors import InvalidArgumentError, InvalidTypeError
 
-__all__ = ["MODES", "Progress", "format_duration", "progress_mode"]
+__all__ = ["MODES", "Progress", "ProgressCallback", "format_duration", "progress_mode"]
 
 #: the accepted modes
 MODES = ("auto", "bar", "log", "none")
@@ -187,3 +187,49 @@ class Progress:
                           f"{self.done}/{self.total} {100 * frac:5.1f}% "
                           f"{el:6.1f}s elapsed, ETA {eta_s}")
         self.stream.flush()
+
+
+class ProgressCallback:
+    """A ``callback(done, total)`` for engine code that reports its own counts (the engine
+    cannot import this module): each run of the work (``done`` from 1 up to ``total``) gets
+    its own :class:`Progress` phase, opened at its first call and closed when ``done``
+    reaches ``total`` -- or by :meth:`close` when the work stops early (an error).
+
+    >>> import io
+    >>> out = io.StringIO()
+    >>> cb = ProgressCallback("log", "epochs", unit="epochs", stream=out, log_interval=0)
+    >>> for i in range(1, 4):
+    ...     cb(i, 3)
+    >>> out.getvalue().splitlines()[-1].startswith("epochs: 3/3 epochs (100%), done in")
+    True
+    """
+
+    def __init__(self, mode: bool | str | None = None, desc: str = "", *, unit: str = "",
+                 stream: TextIO | None = None, log_interval: float | None = None):
+        self.mode = progress_mode(mode)
+        self.desc = desc
+        self.unit = unit
+        self.stream = stream
+        self.log_interval = log_interval
+        self._p: Progress | None = None
+
+    @property
+    def enabled(self) -> bool:
+        return self.mode != "none"
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.mode == "none":
+            return
+        if self._p is None:
+            self._p = Progress(total, self.desc, mode=self.mode, unit=self.unit,
+                               stream=self.stream, log_interval=self.log_interval)
+            self._p.__enter__()
+        self._p.update(done - self._p.done)
+        if done >= total:
+            self.close()
+
+    def close(self, failed: bool = False) -> None:
+        """End the current phase (``failed``: the work stopped before its total)."""
+        if self._p is not None:
+            p, self._p = self._p, None
+            p.__exit__(RuntimeError if failed else None, None, None)

@@ -11,6 +11,7 @@ from pathlib import Path
 from .._atomic import atomic_write
 from ..engine.env import METHODS
 from ..errors import NumericalError, UserError
+from ._adas_models import add_progress_option
 from ._models import _add_overrides, _load
 
 PROPERTY_FILE_EXTENSIONS = (".props", ".pctl", ".prctl", ".csl")
@@ -46,6 +47,7 @@ def register(sub) -> None:
     p.add_argument("--lex-tolerance", type=float, default=0.0, metavar="EPS",
                    help="multilex(...): accept schedulers within EPS of the first "
                         "objective's optimum (default 0: exactly optimal)")
+    add_progress_option(p)
     _add_overrides(p)
     p.set_defaults(func=cmd_check)
 
@@ -101,7 +103,7 @@ def cmd_check(args) -> int:
             node = parse_property(prop, source=where) if isinstance(prop, str) else prop
             r = api.check(model, node, constants=values if values is not None else consts,
                           env=env, scheduler=bool(args.scheduler) and model.is_mdp,
-                          lex_tolerance=args.lex_tolerance)
+                          lex_tolerance=args.lex_tolerance, progress=args.progress)
             if isinstance(prop, str):  # report the property as the user wrote it
                 r = dataclasses.replace(r, property=label)
         except (UserError, NumericalError) as e:

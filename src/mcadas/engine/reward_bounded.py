@@ -36,7 +36,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from dataclasses import replace as _replace
-from functools import reduce
+from functools import partial, reduce
 
 import numpy as np
 import scipy.sparse as sp
@@ -360,7 +360,7 @@ def reward_bounded_until_probabilities(
                     b_up[loc] = P_g @ vu
                     exact_in = exact_in and bool((vl == vu).all())
             out_lo = _solve(st, b_lo, opt, env_e)
-            out_up = out_lo if exact_in else _solve(st, b_up, opt, env_e)
+            out_up = out_lo if exact_in else _solve(st, b_up, opt, env_e, side="up")
             two_solves += not exact_in
             for o in (out_lo, out_up) if out_up is not out_lo else (out_lo,):
                 accs.append(o.accuracy)
@@ -499,8 +499,9 @@ class _LinearEpochs:
         return NumericResult(x, x - err, x + err, Accuracy.BOUNDED, "linear (factored once)", 1)
 
 
-def _solve(st: _Structure, b: np.ndarray, opt, env) -> NumericResult:
-    """One epoch: the structure's system with right-hand side ``b``."""
+def _solve(st: _Structure, b: np.ndarray, opt, env, side: str = "") -> NumericResult:
+    """One epoch: the structure's system with right-hand side ``b`` (``side``: which of an
+    epoch's two solves, for the warm starts of policy iteration)."""
     assert st.system is not None and st.work is not None
     if st.plan is None and st.work.deterministic and st.work.m and \
             env.method in ("auto", "linear") and st.linear is not False:
@@ -523,7 +524,7 @@ def _solve(st: _Structure, b: np.ndarray, opt, env) -> NumericResult:
     # a cyclic MDP part: policy iteration on factored policies (None: not applicable, or
     # its certificate failed)
     pe = _policy_epochs(st, env)
-    out = pe.solve(work.b, opt) if pe is not None else None
+    out = pe.solve(work.b, opt, side) if pe is not None else None
     if out is not None:
         pass
     elif st.plan is not None and env.method in ("auto", "acyclic", "topological"):
@@ -595,8 +596,27 @@ class _PolicyEpochs:
         self.starts = system.gs[:-1]
         self.k = int(np.diff(self.A.indptr).max(initial=1)) + 2
         self.gamma = (self.k + 1) * UNIT_ROUNDOFF
-        self.lus: OrderedDict[bytes, Callable] = OrderedDict()
+        self.lus: OrderedDict[bytes, tuple] = OrderedDict()
         self.bells = {o: Bellman(system, o) for o in ("min", "max")}
+        # one state order for the LU of every policy: the strongly connected components of
+        # all rows together in topological order, reverse Cuthill-McKee inside the large
+        # ones (solvers._scc_order); a policy's chain is a subgraph, so the order is block
+        # triangular for it too.  The columns of A renumbered in that order, once.
+        from scipy.sparse.csgraph import connected_components
+        m = system.m
+        G = sp.csr_matrix((np.ones(self.A.nnz, np.int8),
+                           (system.row_state[graph.nnz_rows(self.A)], self.A.indices)),
+                          shape=(m, m))
+        ncomp, lab = connected_components(G, directed=True, connection="strong")
+        self.perm = _scc_order(G, ncomp, lab)
+        del G
+        pos = np.empty(m, np.int64)
+        pos[self.perm] = np.arange(m)
+        self.Ap = sp.csr_matrix((self.A.data.copy(),     # sorted below: not A's arrays
+                                 pos[self.A.indices].astype(self.A.indices.dtype),
+                                 self.A.indptr.copy()), shape=self.A.shape)
+        self.Ap.sort_indices()
+        self.eye = sp.identity(m, format="csr")
         self.choice: dict[str, np.ndarray] = {}
         self.evaluations = 0
         # y: the most expected steps to leave the system (every scheduler is proper here)
@@ -614,33 +634,34 @@ class _PolicyEpochs:
         self.y, self.beta = y, beta
 
     def _evaluate(self, choice: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """The value of the policy ``choice`` for right-hand side ``b`` (one LU per policy,
-        kept for the next epochs; one step of iterative refinement)."""
-        rows = self.starts + choice
+        """The value of the policy ``choice`` for right-hand side ``b``: one sparse LU per
+        policy (kept for the next epochs), in the order computed once."""
+        rows = (self.starts + choice)[self.perm]       # the policy's rows, in that order
         key = choice.tobytes()
-        solve = self.lus.get(key)
-        Asig = self.A[rows]
-        m = self.system.m
-        M = (sp.identity(m, format="csr") - Asig).tocsr()
-        if solve is None:
-            solve = _factor(M)
-            self.lus[key] = solve
+        got = self.lus.get(key)
+        if got is None:
+            M = (self.eye - self.Ap[rows]).tocsr()
+            M.sort_indices()
+            got = (_factor(M), M, M.astype(np.longdouble))
+            self.lus[key] = got
             if len(self.lus) > self.KEEP:
                 self.lus.popitem(last=False)
         else:
             self.lus.move_to_end(key)
+        solve, M, Ml = got
         bs = b[rows]
         x = solve(bs)
         # iterative refinement with residuals in extended precision: the solution to about
         # the rounding of x itself, whatever the condition of I - A_sigma (a slowly mixing
         # part has condition ~ the expected time to leave it, 1e6 on a 3000-state ring)
-        Ml = M.astype(np.longdouble)
         bl = bs.astype(np.longdouble)
         xl = x.astype(np.longdouble)
         for _ in range(2):
             xl += solve((bl - Ml @ xl).astype(float))
         self.evaluations += 1
-        return xl.astype(float)
+        out = np.empty(self.system.m)
+        out[self.perm] = xl
+        return out
 
     def _iterate(self, b: np.ndarray, opt: str, choice: np.ndarray):
         """Howard's policy iteration from ``choice``: ``(x, choice, Phi(x))``."""
@@ -673,9 +694,13 @@ class _PolicyEpochs:
             choice = bell.argopt(qv, v, tol=floor, prefer=choice)
         return x, choice, best
 
-    def solve(self, b: np.ndarray, opt: str) -> NumericResult | None:
+    def solve(self, b: np.ndarray, opt: str, side: str = "") -> NumericResult | None:
         """The epoch with right-hand side ``b``, certified; None if the certificate fails."""
-        start = self.choice.get(opt)
+        # warm start: the last optimal policy of the same side (the solves from the lower and
+        # from the upper bounds of what the epochs read see slightly different exits)
+        start = self.choice.get(opt + side)
+        if start is None:
+            start = self.choice.get(opt)
         if start is None:
             start = greedy_policy(_replace(self.system, b=b), opt)
         before = self.evaluations
@@ -683,7 +708,7 @@ class _PolicyEpochs:
             x, choice, phi = self._iterate(b, opt, start)
         except (NumericalError, RuntimeError, Warning):
             return None
-        self.choice[opt] = choice
+        self.choice[opt + side] = choice
         bell = self.bells[opt]
         # |Phi(x) - x| exactly, from the computed one and the rounding of computing it
         rho = float(np.max(np.abs(phi - x), initial=0)) + \
@@ -710,25 +735,15 @@ class _PolicyEpochs:
 
 
 def _factor(M: sp.csr_matrix) -> Callable[[np.ndarray], np.ndarray]:
-    """``r -> M^-1 r`` for ``M = I - A_sigma`` (SuperLU, once), in the order of
-    :func:`mcadas.engine.solvers._sparse_lu_solve`: the strongly connected components in
-    topological order, reverse Cuthill-McKee inside the large ones, no reordering by
-    SuperLU, and the transpose factorised (its columns are diagonally dominant)."""
+    """``r -> M^-1 r`` for ``M = I - C`` of a chain ``C`` (SuperLU, once), without
+    reordering (the caller's order), the transpose factorised as in
+    :func:`mcadas.engine.solvers._sparse_lu_solve` (its columns are diagonally dominant:
+    partial pivoting keeps the diagonal)."""
     import scipy.sparse.linalg as spla  # lazy: ~60 ms of start-up
-    from scipy.sparse.csgraph import connected_components
 
     m = M.shape[0]
-    ncomp, lab = connected_components(M, directed=True, connection="strong")
-    perm = _scc_order(M, ncomp, lab)
-    Mp = M[perm][:, perm].tocsr()
-    Mp.sort_indices()
-    MT = sp.csc_matrix((Mp.data, Mp.indices, Mp.indptr), shape=(m, m))
+    MT = sp.csc_matrix((M.data, M.indices, M.indptr), shape=(m, m))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         lu = spla.splu(MT, permc_spec="NATURAL", **_SUPERLU_OPTIONS)
-
-    def solve(r: np.ndarray) -> np.ndarray:
-        out = np.empty(m)
-        out[perm] = lu.solve(r[perm], trans="T")
-        return out
-    return solve
+    return partial(lu.solve, trans="T")

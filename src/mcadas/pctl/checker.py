@@ -38,8 +38,10 @@ class Checker:
     variables nor labels; ``env`` holds solver settings."""
 
     def __init__(self, model, *, constants=None, env: SolverEnv | None = None,
-                 scheduler: bool = False, lex_tolerance: float = 0.0):
+                 scheduler: bool = False, lex_tolerance: float = 0.0, progress=None):
         self.model = model
+        #: ``progress(done, total)`` for long engine runs (reward-bounded epochs), or None
+        self.progress = progress
         #: ``multilex(...)``: how far the first objective may be from its optimum
         self.lex_tolerance = float(lex_tolerance)
         self.constants = dict(constants or {})
@@ -508,7 +510,8 @@ def _reward_bounded(left, right, bound, opt, checker) -> NumericResult:
                              lambda name: engine.row_rewards(model, name))
     return reward_bounded_until_probabilities(model, left, right, dims, opt=opt,
                                               env=checker.env,
-                                              scheduler=checker.want_scheduler)
+                                              scheduler=checker.want_scheduler,
+                                              progress=checker.progress)
 
 
 def _dual(vals: NumericResult) -> NumericResult:
