@@ -121,7 +121,8 @@ def step_ratio(imdp, label, repeat=20, iters=100):
     return it_rob / it_nom
 
 
-def solve_ratio(imdp, label, repeat=3, nature="max", variants=(False, True)):
+def solve_ratio(imdp, label, repeat=3, nature="max", variants=(False, True),
+                toggle="_AMORTISE"):
     """The robust reachability solve (interval iteration, robust steps on both sides, then
     the exact certification) with the amortised lower iterate and without it (the exact
     cached steps on both sides; iterations of both sides are counted once).  The cost per
@@ -129,7 +130,9 @@ def solve_ratio(imdp, label, repeat=3, nature="max", variants=(False, True)):
     certification, bookkeeping: everything after the graph precomputations), in CPU time,
     against one nominal iteration ``x <- step(x)`` on the same matrix (100 of them per
     run); best of ``repeat`` runs, the nominal and the robust runs alternating.  ``nature``
-    "min" solves ``Pminmin`` instead (its lower iterate takes exact steps).
+    "min" solves ``Pminmin`` instead; with ``toggle="_OPTIMISTIC_LOWER"`` it compares the
+    exact lower iterate (off) with the stale-step upper iterate and a verified lower bound
+    (on, the default).
     """
     import mcadas.engine.robust as er
 
@@ -157,7 +160,7 @@ def solve_ratio(imdp, label, repeat=3, nature="max", variants=(False, True)):
         for _ in range(repeat):
             for amort in variants:
                 t_nom = min(t_nom, _iterate(nominal, x0.copy(), target, 100))
-                er._AMORTISE = amort
+                setattr(er, toggle, amort)
                 spent.clear()
                 t0 = time.process_time()
                 r = er.robust_until_probabilities(imdp, phi, target, nature=nature, ctrl="min")
@@ -166,14 +169,18 @@ def solve_ratio(imdp, label, repeat=3, nature="max", variants=(False, True)):
                     best[amort], res[amort], it_phase[amort] = t, r, sum(spent)
     finally:
         er._solve = solve
-        er._AMORTISE = True
+        setattr(er, toggle, True)
     if res[True].iterations == 0 or "acyclic" in res[True].method:
         print(f"  solve: {res[True].method} (no iteration)")
         return
     print(f"  solve Pmin{nature} [phi U target] (target 1%, not phi 2% of the states): "
           f"nominal iteration {t_nom * 1e3:.2f} ms")
-    amortised = "amortised lower side" if nature == "max" else "certified upper side"
-    for amort, name in ((False, "exact steps, both sides"), (True, amortised)):
+    if toggle == "_OPTIMISTIC_LOWER":
+        names = ("exact lower iterate", "upper iterate, lower bound verified")
+    else:
+        names = ("exact steps, both sides",
+                 "amortised lower side" if nature == "max" else "certified upper side")
+    for amort, name in zip((False, True), names):
         if amort not in res:
             continue
         r = res[amort]
@@ -306,7 +313,7 @@ def main(argv=None):
     step_ratio(syn, "synthetic: every row an interval row")
     solve_ratio(syn, "synthetic: every row an interval row")
     solve_ratio(syn, "synthetic: every row an interval row", repeat=2, nature="min",
-                variants=(True,))
+                toggle="_OPTIMISTIC_LOWER")
     if args.steps_only:
         return 0
     synthesis_ratio(head, tables)

@@ -922,3 +922,100 @@ def test_amortised_solve_agrees_with_exact_steps(monkeypatch, nature):
     assert (got.lower <= want.upper + 1e-12).all() and (want.lower <= got.upper + 1e-12).all()
     assert float(np.max(got.upper - got.lower)) <= 1e-6 + 1e-12
     np.testing.assert_allclose(got.values, want.values, atol=2e-6)
+
+
+# ------------------------------------------- a minimising nature: the verified lower bound
+def _two_row_model(self_loop=False):
+    """State 0 (1 is the goal, 2 fails), two interval rows:
+    A: 0->0 [0.2, 0.6], 0->1 [0.1, 0.5], 0->2 [0.2, 0.4].  Nature (min) first gives every
+       successor its lower bound (0.5 in all), then the rest to the lowest values: fail up to
+       0.4, then 0.3 to the self-loop: p = (0.5, 0.1, 0.4), value 0.1 / 0.5 = 1/5.
+    B: 0->0 [0.5, 0.7], 0->1 [0.05, 0.2], 0->2 [0.2, 0.4]: lower bounds 0.75, fail up to
+       0.4, 0.05 to the self-loop: p = (0.55, 0.05, 0.4), value 0.05 / 0.45 = 1/9
+       (the other vertex with goal at 0.05, p = (0.7, 0.05, 0.25), gives 1/6).
+    Pminmin = 1/9 (row B), Pmaxmin = 1/5 (row A).  ``self_loop``: a third row 0->0 (point 1),
+    which a maximising controller may take forever (value 0 for it)."""
+    rs = [0, 0, 1, 2]
+    r = [0, 0, 0, 1, 1, 1, 2, 3]
+    c = [0, 1, 2, 0, 1, 2, 1, 2]
+    lo = [0.2, 0.1, 0.2, 0.5, 0.05, 0.2, 1, 1]
+    up = [0.6, 0.5, 0.4, 0.7, 0.2, 0.4, 1, 1]
+    if self_loop:
+        rs = [0, 0, 0, 1, 2]
+        r = [0, 0, 0, 1, 1, 1, 2, 3, 4]
+        c = c[:6] + [0, 1, 2]
+        lo = lo[:6] + [1, 1, 1]
+        up = up[:6] + [1, 1, 1]
+    return IntervalMdp.from_arrays(3, rs, r, c, lo, up, initial_states=[0])
+
+
+@pytest.mark.parametrize("ctrl,expected", [("min", 1 / 9), ("max", 1 / 5)])
+def test_minimising_nature_lower_bound_is_a_verified_guess(ctrl, expected):
+    # only the upper iterate runs (stale resolutions); the lower bound is u - delta checked
+    # with exact robust steps (l <= Phi(l)), so no lower iterate is needed
+    m = _two_row_model()
+    goal = np.array([False, True, False])
+    got = robust(m, goal, ctrl, "min")
+    assert got.method == "interval (robust, verified lower bound)"
+    assert got.accuracy == "bounded"
+    assert got.lower[0] <= expected <= got.upper[0]
+    assert got.upper[0] - got.lower[0] <= 1e-10
+    assert got.iterations > 5                      # a cycle: iterated, not one pass
+
+
+@pytest.mark.parametrize("ctrl,expected", [("min", 1 / 9), ("max", 1 / 5)])
+def test_lower_bound_guess_above_the_value_is_rejected_and_retried(monkeypatch, ctrl,
+                                                                   expected):
+    # the first certification gets an upper iterate raised by 1e-3 on the maybe-state: its
+    # guesses u - delta are above the value, so no guess may pass (soundness); the solver
+    # iterates on and the next certification (from the true iterate) succeeds
+    real = R._certify_lower
+    calls = []
+
+    def wrapped(op, z, m, *a, **kw):
+        if not calls:
+            z = z.copy()
+            z[:m] += 1e-3
+        out = real(op, z, m, *a, **kw)
+        calls.append(None if out is None else out[:m].copy())
+        return out
+
+    monkeypatch.setattr(R, "_certify_lower", wrapped)
+    got = robust(_two_row_model(), np.array([False, True, False]), ctrl, "min")
+    assert len(calls) == 2 and calls[0] is None
+    assert calls[1] is not None and calls[1][0] <= expected
+    assert got.method == "interval (robust, verified lower bound)"
+    assert got.lower[0] <= expected <= got.upper[0]
+    assert got.upper[0] - got.lower[0] <= 1e-10
+
+
+def test_maximising_controller_end_component_falls_back_to_the_lower_iterate():
+    # with the point self-loop row the upper iterate stays at 1 (the controller may stay
+    # forever as far as the upper bound knows), the controller's rows for it are the
+    # self-loop, whose value is 0: no guess verifies, and after two failures the exact lower
+    # iterate from 0 runs as before; the value is still Pmaxmin = 1/5
+    m = _two_row_model(self_loop=True)
+    goal = np.array([False, True, False])
+    got = robust(m, goal, "max", "min")
+    assert got.method == "interval (robust, verified upper bound)"
+    assert got.lower[0] <= 1 / 5 <= got.upper[0]
+    assert got.upper[0] - got.lower[0] <= 1e-10
+    # a minimising controller stays in the self-loop: 0, by the graph precomputation
+    assert robust(m, goal, "min", "min").values[0] == 0.0
+
+
+@pytest.mark.parametrize("ctrl", ["min", "max"])
+def test_verified_lower_bounds_contain_the_exhaustive_values(ctrl):
+    # random interval MDPs (lower bounds 0 on a third of the entries): wherever the new path
+    # answers, its bounds contain the exhaustive vertex resolution's values
+    used = 0
+    for seed in range(24):
+        rng = np.random.default_rng(300 + seed)
+        m = random_interval_model(rng, 6, mdp=True)
+        target = np.zeros(6, bool)
+        target[5] = True
+        got = robust(m, target, ctrl, "min")
+        want = exhaustive(m, target, ctrl, "min")
+        assert (got.lower <= want + 1e-12).all() and (want <= got.upper + 1e-12).all()
+        used += got.method == "interval (robust, verified lower bound)"
+    assert used >= 5

@@ -21,7 +21,11 @@ that resolution only every few steps (``stale=True``).
 
 Soundness: reachability values are least fixpoints, so iterating from 0 gives lower bounds at
 every step, and every ``u`` with ``Phi(u) <= u`` (iterating from 1, or a verified guess as in
-optimistic value iteration) is an upper bound, with or without end components.
+optimistic value iteration) is an upper bound, with or without end components.  For a
+minimising nature the solver iterates only from 1 (stale resolutions) and verifies a guess
+``l`` below with ``l <= Phi(l)``: sound because the fixpoint is unique once ``robust_prob0``
+removed the states of value 0 (with a maximising controller, for its rows fixed; see
+:func:`_certify_lower`).
 """
 
 from __future__ import annotations
@@ -1135,12 +1139,18 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
     # take exact robust steps
     stale_lo = _AMORTISE and nature == "max"
     stale_up = _AMORTISE and nature == "min"
-    # amortised, the upper bound comes from the certification alone: with an amortised
-    # lower side the exact upper iterate would cost more than everything else, and with a
-    # minimising nature the exact lower iterate dominates and the upper iterate (stale
-    # steps) would add a step per iteration that the certification makes unnecessary; after
-    # two failed certifications the upper iterate joins
+    # amortised with a maximising nature, the upper bound comes from the certification
+    # alone (the exact upper iterate would cost more than everything else); after two
+    # failed certifications the upper iterate joins.  (A minimising nature: below.)
     iterate_up = upper_known and not _AMORTISE
+    # a minimising nature's reach probabilities: only the upper iterate, through stale
+    # resolutions (each step is at least the robust one, so it stays above the value), and
+    # the lower bound from one verified guess below it (:func:`_certify_lower`); after two
+    # failed guesses the exact lower iterate (from 0) takes over, as before
+    opt_lo = (_AMORTISE and _OPTIMISTIC_LOWER and nature == "min" and kind == "prob"
+              and b_rows is None and entry_mask is None)
+    if opt_lo:
+        lo_known = np.flatnonzero(z_lo[m:] > 0) + m     # known columns of positive value
     failed = 0
     d = np.empty(m)
     # the changes are tested every few iterations (their cost is that of a fraction of a
@@ -1148,12 +1158,19 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
     next_test, last = 2, None
     while it < env.max_iterations:
         it += 1
-        nl = op(z_lo, "lo", stale_lo)
-        testing = it >= next_test
-        if testing:
-            np.subtract(nl, lo_v, out=d)
-        np.maximum(lo_v, nl, out=lo_v)
-        if iterate_up:
+        if opt_lo:
+            nl = op(z_up, "up", True)
+            testing = it >= next_test
+            if testing:
+                np.subtract(nl, up_v, out=d)
+            np.minimum(up_v, nl, out=up_v)
+        else:
+            nl = op(z_lo, "lo", stale_lo)
+            testing = it >= next_test
+            if testing:
+                np.subtract(nl, lo_v, out=d)
+            np.maximum(lo_v, nl, out=lo_v)
+        if iterate_up and not opt_lo:
             np.minimum(up_v, op(z_up, "up", stale_up), out=up_v)
             if testing:
                 if (lo_v > up_v + 1e-9).any():
@@ -1175,6 +1192,20 @@ def _solve(model, maybe, known, nature, ctrl, env, *, b_rows=None, kind="prob",
             goal = min(inner, max(0.2 * eps * (1 - r) / r, inner / 100))
         last = (it, dmax)
         if _small(d, nl, goal, rel, dmax):
+            if opt_lo:
+                if not op.stale_fresh("up"):
+                    next_test = it + 1        # (the next call checks the resolution)
+                    continue
+                z_l = _certify_lower(op, z_up, m, eps, rel, ctrl, model, act, col_of,
+                                     rows, lo_known)
+                if z_l is not None:
+                    return done(z_l, z_up, "interval (robust, verified lower bound)")
+                inner = max(goal / 3, 1e-16)
+                failed += 1
+                if failed >= 2:
+                    opt_lo = False            # the exact lower iterate from 0, as before
+                    iterate_up = True
+                continue
             if stale_lo and not op.stale_fresh("lo"):
                 next_test = it + 1            # (the next call checks the resolution)
                 continue
@@ -1258,6 +1289,93 @@ def _certify(op, z, m, eps, rel, rounds=200):
                 if stuck >= _CERTIFY_STUCK:
                     return None
     return None
+
+
+def _certify_lower(op, z, m, eps, rel, ctrl, model, act, col_of, rows, lo_known,
+                   rounds=200):
+    """For a minimising nature: find l <= u with l <= Phi(l) on the maybe-states and within
+    the precision of ``u`` (``z``: the upper iterate on the operator's columns), from
+    guesses u - delta clipped at 0, iterating l <- Phi(l) while the check fails; None if
+    none is found.  Exact robust steps (from a copy of the upper iterate's resolution).
+
+    Why l is then below the value x (Park induction, made sound by uniqueness): with the
+    controller minimising too (or absent), take the memoryless strategy sigma (rows and
+    resolutions) greedy for x.  Then l <= Phi(l) <= P_sigma l + b and x = P_sigma x + b, so
+    w = l - x satisfies w <= P_sigma w, with w = 0 on the known states.  sigma's value is x
+    (x is a fixpoint of its step and the least over all strategies), and every maybe-state
+    has x > 0 (``robust_prob0`` removed the states of value 0), so no set of maybe-states is
+    closed under sigma: P_sigma is transient there, w <= P_sigma^k w -> 0, l <= x.
+    With a maximising controller end components break this (a self-loop row makes any
+    value a fixpoint), so the controller's rows are fixed to tau, its optimal rows for u:
+    the check is l <= Phi_tau(l) (nature alone), the argument above applies to the value
+    x_tau <= x of tau on the states where x_tau > 0 (a backward attractor of the known
+    positive states through tau's rows, every resolution), and l is 0 on the others."""
+    us = z[:m]
+    kmax = max((g[1].shape[0] for g in op.groups), default=1)
+    kmax = max(kmax, int(np.diff(op.L.indptr).max(initial=1)))
+    c_slack = 4 * (kmax + 2) * UNIT_ROUNDOFF
+    tau = None
+    zero = np.zeros(0, np.int64)
+    if ctrl == "max" and op.n_rows > op.starts.size:
+        q = op.q(z)
+        v = op.reduce(q)
+        g_rows = op.argopt(q, v, tol=0.0)             # the first optimal row per state
+        tau = np.searchsorted(op.rows, g_rows)
+        row_ok = np.zeros(model.upper.shape[0], bool)
+        row_ok[g_rows] = True
+        st = _RowStats(model)
+        Z0 = np.zeros(model.n_states, bool)
+        Z0[np.flatnonzero(np.isin(col_of, lo_known))] = True
+        Z0[act] = False
+        cand = np.zeros(model.n_states, bool)
+        cand[act] = True
+        reach = _Attractor(model, st, Z0, "must").run(cand, row_ok, True)
+        zero = col_of[act[~reach[act]]]
+        if zero.size and not _converged(np.zeros(zero.size), us[zero], eps, rel):
+            return None          # (l = 0 there is not within the precision of u)
+    thr = np.empty(m)
+    for frac in (0.25, 0.05, 0.01):
+        delta = (eps * np.abs(us) if rel else np.full_like(us, eps)) * frac
+        delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(us), 1e-300)))
+        if rel:
+            delta = np.where(us == 0, eps * frac, delta)
+        lz = z.copy()
+        lv = lz[:m]
+        np.subtract(us, delta, out=lv)
+        np.maximum(lv, 0.0, out=lv)
+        lv[zero] = 0.0
+        op.seed_slot("certify_lo", "up")
+        fewest, stuck = m + 1, 0
+        for _ in range(rounds):
+            q = op.q_cached(lz, "certify_lo")
+            fl = op.reduce(q) if tau is None else q[tau]
+            np.abs(lv, out=thr)
+            np.maximum(thr, 1e-300, out=thr)
+            thr *= -c_slack
+            thr += lv
+            viol = int(np.count_nonzero(fl < thr))
+            if not viol:
+                if _converged(lv, us, eps, rel):
+                    return lz
+                break
+            np.copyto(lv, fl)
+            lv[zero] = 0.0
+            if (lv > us).any():
+                break
+            # the guess is above the value where it fails; when the number of failing
+            # states has not gone down for a while, ``u`` is too far above (iterate on)
+            if viol < fewest:
+                fewest, stuck = viol, 0
+            else:
+                stuck += 1
+                if stuck >= _CERTIFY_STUCK:
+                    return None
+    return None
+
+
+#: whether :func:`_solve` obtains a minimising nature's lower bound from a verified guess
+#: below the (stale-step) upper iterate instead of iterating it (benchmarks compare)
+_OPTIMISTIC_LOWER = True
 
 
 #: :func:`_certify` gives up when the number of states failing the check has not gone down
