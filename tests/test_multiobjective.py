@@ -90,14 +90,27 @@ def test_hand_achievability_and_infeasible(split):
     assert r.to_json()["value"] == "infeasible"
 
 
+def _now_or_wait():
+    """s0 -> (wait) s1 -> (go) G needs 2 steps; "now" reaches H at once."""
+    return build({"s0": [("now", {"H": 1}), ("wait", {"s1": 1})],
+                  "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
+                  "G": [("g", {"G": 1})], "H": [("h", {"H": 1})]},
+                 labels={"G": ["G"], "H": ["H"]})
+
+
+def _wait_loop():
+    """s0 -> s1, where "go" reaches G and "back" (reward 1) returns to s0."""
+    return build({"s0": [("wait", {"s1": 1})],
+                  "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
+                  "G": [("g", {"G": 1})]}, rewards={("s1", "back"): 1.0},
+                 labels={"G": ["G"]})
+
+
 def test_step_bounded_objectives_need_step_dependent_schedulers():
     # s0 -> (wait) s1 -> (go) G needs 2 steps; "now" reaches H at once.  F<=1 H vs F G:
     # Pareto points (1, 0) [now] and (0, 1) [wait]; with F<=2 G also fine.  Step-bounded
     # objectives run on the product with a step counter.
-    m = build({"s0": [("now", {"H": 1}), ("wait", {"s1": 1})],
-               "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
-               "G": [("g", {"G": 1})], "H": [("h", {"H": 1})]},
-              labels={"G": ["G"], "H": ["H"]})
+    m = _now_or_wait()
     r = mcadas.check(m, 'multi(Pmax=? [F<=1 "H"], Pmax=? [F<=2 "G"])')
     assert np.allclose(r.pareto, [[0, 1], [1, 0]], atol=1e-12)
     # with 1 step G is unreachable: the front collapses to (1, 0)
@@ -105,10 +118,7 @@ def test_step_bounded_objectives_need_step_dependent_schedulers():
     assert np.allclose(r.pareto, [[1, 0]])
     assert r.multi.work.memory_of is not None
     # cumulative reward C<=3 of the "back" loop (reward 1) vs reaching G within 3 steps
-    m2 = build({"s0": [("wait", {"s1": 1})],
-                "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
-                "G": [("g", {"G": 1})]}, rewards={("s1", "back"): 1.0},
-               labels={"G": ["G"]})
+    m2 = _wait_loop()
     r = mcadas.check(m2, 'multi(Rmax=? [C<=4], Pmax=? [F<=4 "G"])')
     # by hand: back at step 1 and go at step 3 -> reward 1 and G at step 4 (1, 1);
     # back twice -> reward 2 and no G within 4 steps: (2, 0)
@@ -121,16 +131,10 @@ def test_products_too_large_for_a_dense_index_use_sorted_keys(monkeypatch):
     # the same hand-solved step-bounded fronts as above, with the product's state index
     # forced onto its sorted-array form (used when the key space exceeds the dense limit)
     monkeypatch.setattr(mo, "_DENSE_INDEX_LIMIT", 0)
-    m = build({"s0": [("now", {"H": 1}), ("wait", {"s1": 1})],
-               "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
-               "G": [("g", {"G": 1})], "H": [("h", {"H": 1})]},
-              labels={"G": ["G"], "H": ["H"]})
+    m = _now_or_wait()
     r = mcadas.check(m, 'multi(Pmax=? [F<=1 "H"], Pmax=? [F<=2 "G"])')
     assert np.allclose(r.pareto, [[0, 1], [1, 0]], atol=1e-12)
-    m2 = build({"s0": [("wait", {"s1": 1})],
-                "s1": [("go", {"G": 1}), ("back", {"s0": 1})],
-                "G": [("g", {"G": 1})]}, rewards={("s1", "back"): 1.0},
-               labels={"G": ["G"]})
+    m2 = _wait_loop()
     r = mcadas.check(m2, 'multi(Rmax=? [C<=4], Pmax=? [F<=4 "G"])')
     assert np.allclose(r.pareto, [[1, 1], [2, 0]], atol=1e-12)
     # a random model whose front needs the undecided bits and the step counter
