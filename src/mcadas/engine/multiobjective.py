@@ -313,19 +313,19 @@ class _KeyIndex:
             self.ids = np.zeros(0, np.int64)
         self.add(first)
 
-    def _find(self, keys: np.ndarray) -> np.ndarray:
+    def lookup(self, keys: np.ndarray) -> np.ndarray:
         """The id of each key, -1 where it has none."""
         if self.dense:
             return self.ids[keys]
-        pos = np.minimum(np.searchsorted(self.keys, keys), max(self.keys.size - 1, 0))
         if self.keys.size == 0:
             return np.full(keys.size, -1, np.int64)
+        pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
         return np.where(self.keys[pos] == keys, self.ids[pos], -1)
 
     def add(self, keys: np.ndarray) -> np.ndarray:
         """Number the keys not seen before (in increasing order) and return them."""
         keys = np.unique(keys)
-        new = keys[self._find(keys) < 0]
+        new = keys[self.lookup(keys) < 0]
         fresh = np.arange(self.count, self.count + new.size)
         if self.dense:
             self.ids[new] = fresh
@@ -336,9 +336,6 @@ class _KeyIndex:
             self.ids = np.concatenate([self.ids, fresh])[order]
         self.count += new.size
         return new
-
-    def lookup(self, keys: np.ndarray) -> np.ndarray:
-        return self._find(keys)
 
 
 def _product(model, objectives, bits, K):

@@ -1244,21 +1244,34 @@ def _small(d, nl, inner, rel, dmax):
     return bool(((ad <= inner * np.abs(nl)) | (ad == 0)).all())
 
 
+def _check_slack(op):
+    """The relative rounding allowance of one exact robust step's check (the longest row
+    or interval group)."""
+    kmax = max((g[1].shape[0] for g in op.groups), default=1)
+    kmax = max(kmax, int(np.diff(op.L.indptr).max(initial=1)))
+    return 4 * (kmax + 2) * UNIT_ROUNDOFF
+
+
+def _guess_delta(x, eps, rel, frac):
+    """The offset of a certification guess from the iterate ``x``: ``frac`` of the
+    precision, at least 64 ulps."""
+    delta = (eps * np.abs(x) if rel else np.full_like(x, eps)) * frac
+    delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(x), 1e-300)))
+    if rel:
+        delta = np.where(x == 0, eps * frac, delta)
+    return delta
+
+
 def _certify(op, z, m, eps, rel, rounds=200):
     """Find u >= lo with Phi(u) <= u (then u bounds the least fixpoint from above) from
     guesses lo + delta, iterating u <- Phi(u) while the check fails (``z``: the lower
     iterate on the operator's columns, its first ``m`` the states with rows).  The exact
     steps start from the resolution of the lower iterate's slot."""
     xs = z[:m]
-    kmax = max((g[1].shape[0] for g in op.groups), default=1)
-    kmax = max(kmax, int(np.diff(op.L.indptr).max(initial=1)))
-    c_slack = 4 * (kmax + 2) * UNIT_ROUNDOFF
+    c_slack = _check_slack(op)
     thr = np.empty(m)
     for frac in (0.25, 0.05, 0.01):
-        delta = (eps * np.abs(xs) if rel else np.full_like(xs, eps)) * frac
-        delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(xs), 1e-300)))
-        if rel:
-            delta = np.where(xs == 0, eps * frac, delta)
+        delta = _guess_delta(xs, eps, rel, frac)
         u = z.copy()
         uv = u[:m]
         np.add(xs, delta, out=uv)
@@ -1311,9 +1324,7 @@ def _certify_lower(op, z, m, eps, rel, ctrl, model, act, col_of, rows, lo_known,
     x_tau <= x of tau on the states where x_tau > 0 (a backward attractor of the known
     positive states through tau's rows, every resolution), and l is 0 on the others."""
     us = z[:m]
-    kmax = max((g[1].shape[0] for g in op.groups), default=1)
-    kmax = max(kmax, int(np.diff(op.L.indptr).max(initial=1)))
-    c_slack = 4 * (kmax + 2) * UNIT_ROUNDOFF
+    c_slack = _check_slack(op)
     tau = None
     zero = np.zeros(0, np.int64)
     if ctrl == "max" and op.n_rows > op.starts.size:
@@ -1335,10 +1346,7 @@ def _certify_lower(op, z, m, eps, rel, ctrl, model, act, col_of, rows, lo_known,
             return None          # (l = 0 there is not within the precision of u)
     thr = np.empty(m)
     for frac in (0.25, 0.05, 0.01):
-        delta = (eps * np.abs(us) if rel else np.full_like(us, eps)) * frac
-        delta = np.maximum(delta, 64 * np.spacing(np.maximum(np.abs(us), 1e-300)))
-        if rel:
-            delta = np.where(us == 0, eps * frac, delta)
+        delta = _guess_delta(us, eps, rel, frac)
         lz = z.copy()
         lv = lz[:m]
         np.subtract(us, delta, out=lv)
